@@ -54,6 +54,15 @@ def area2_sub(xy_sub: np.ndarray) -> np.ndarray:
             - (p[:, 2, 0] - p[:, 0, 0]) * (p[:, 1, 1] - p[:, 0, 1]))
 
 
+def front(tri) -> np.ndarray:
+    """(3, 2) sub-pixel vertices reordered to the winding setup keeps
+    (area < 0 in y-down)."""
+    t = np.asarray(tri, np.int64).reshape(1, 3, 2)
+    if area2_sub(t)[0] > 0:
+        t = t[:, ::-1]
+    return t[0]
+
+
 @pytest.fixture
 def make_scene():
     return Scene

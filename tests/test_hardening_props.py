@@ -4,12 +4,15 @@ checked against an independent exact computation in Python integers and
 fractions.
 
 * rasterizer: every span of every parameter set equals the exact
-  top-left coverage of the snapped vertices row by row, except pixels
-  whose centre lies within the documented SI drift ((k + 1) x 2^-16 px, k
-  scanline steps since the edge register was loaded) of the boundary it
-  crossed; in particular no pixel outside the triangle's closed pixel set
-  is ever written.  General, degenerate, sliver, tiny, huge (to the edge
-  of the s15.16 registers) and on-centre triangles.
+  top-left coverage of the snapped vertices row by row (a centre on a left
+  edge is in, on a right edge out), except pixels whose centre lies
+  within the documented SI drift ((k + 1) x 2^-16 px, k scanline steps
+  since the edge register was loaded) of a boundary whose register is not
+  exact on that row (start x or slope not a multiple of 2^-16 px): where
+  it is exact, ties follow the rule with no drift.  In particular no pixel
+  outside the triangle's closed pixel set is ever written.  General,
+  degenerate, sliver, tiny, huge (to the edge of the s15.16 registers),
+  on-centre, vertical-edge and 45-degree triangles.
 * adjacent triangles (jittered grids, collapsed cells, vertices on pixel
   centres): no pixel is written twice and no pixel away from the outer
   boundary is missed (no crack on a shared edge, whatever the drift).
@@ -41,6 +44,7 @@ from hypothesis import HealthCheck, assume, given, settings
 from hypothesis import strategies as st
 
 from conftest import area2_sub, small_cfg, window_triangles
+from conftest import front as _front
 from manna.setup import setup
 from visa import fixedpoint as fx
 from visa import paramset as ps
@@ -80,10 +84,12 @@ def _x_at(a, b, Y) -> Fr:
 
 
 def exact_rows(tri, width, height):
-    """{row: (first px, end px, xL, xR, left_k0, right_k0)} of the exact
-    top-left coverage of the snapped triangle, rows and columns scissored;
-    xL, xR exact boundary x (sub-pixels); *_k0: row at which the SI loaded
-    the register of the boundary edge of that row (for the drift)."""
+    """{row: (first px, end px, xL, xR, left_k0, right_k0, left exact,
+    right exact)} of the exact top-left coverage of the snapped triangle,
+    rows and columns scissored; xL, xR exact boundary x (sub-pixels); *_k0:
+    row at which the SI loaded the register of the boundary edge of that
+    row (for the drift); *exact: that register holds the exact x on this
+    row (no drift allowed)."""
     v0, v1, v2 = _sorted_vertices(tri)
     cross = (v1[0] - v0[0]) * (v2[1] - v0[1]) - (v1[1] - v0[1]) * (v2[0] - v0[0])
     long_left = cross > 0
@@ -94,19 +100,35 @@ def exact_rows(tri, width, height):
     for r in range(rf, re):
         Y = r * SUB + SUB // 2
         xlong = _x_at(v0, v2, Y)
+        long_exact = _register_exact(v0, v2, rf, r)
         if Y < v1[1]:
-            xshort, k_short = _x_at(v0, v1, Y), rf
+            xshort, k_short, short_exact = _x_at(v0, v1, Y), rf, _register_exact(v0, v1, rf, r)
         else:
-            xshort, k_short = _x_at(v1, v2, Y), rm
+            xshort, k_short, short_exact = _x_at(v1, v2, Y), rm, _register_exact(v1, v2, rm, r)
         if long_left:
-            xl, xr, kl, kr = xlong, xshort, rf, k_short
+            xl, xr, kl, kr, el, er = xlong, xshort, rf, k_short, long_exact, short_exact
         else:
-            xl, xr, kl, kr = xshort, xlong, k_short, rf
+            xl, xr, kl, kr, el, er = xshort, xlong, k_short, rf, short_exact, long_exact
         # centres X = 256 c + 128 with xl <= X < xr
         a = math.ceil((xl - SUB // 2) / SUB)
         b = math.ceil((xr - SUB // 2) / SUB)
-        out[r] = (max(a, 0), min(b, width), xl, xr, kl, kr)
+        out[r] = (max(a, 0), min(b, width), xl, xr, kl, kr, el, er)
     return out
+
+
+def _register_exact(a, b, k0, r) -> bool:
+    """The SI's s15.16 register of edge a-b (a above b), loaded on row k0,
+    holds the exact x on row r: the start x is a multiple of 2^-16 px in
+    the register's range and, after a step, so is the slope per scanline."""
+    (xa, ya), (xb, yb) = a, b
+    if yb <= ya:
+        return False
+    x0 = _x_at(a, b, k0 * SUB + SUB // 2) * (XONE // SUB)         # s15.16 units
+    slope = Fr((xb - xa) * XONE, yb - ya)
+
+    def fits(v):
+        return v.denominator == 1 and LO32 <= v <= HI32
+    return fits(x0) and (r == k0 or fits(slope))
 
 
 def si_rows(packed_row: dict, width):
@@ -124,12 +146,15 @@ def _drift_ok(X, xb: Fr, steps: int) -> bool:
 
 def check_spans(tri, rec, width, height):
     """The spans of one parameter set against the exact coverage; returns
-    the number of pixels that differ (each within the drift)."""
+    the number of pixels that differ, each within the drift of an edge
+    whose register is not exact on that row: where it is, a pixel centre
+    on the edge goes by the top-left rule (in on a left edge, out on a
+    right one; rows likewise, exactly)."""
     ex = exact_rows(tri, width, height)
     si = si_rows(rec, width) if rec is not None else {}
     assert set(si) <= set(ex), f"{tri.tolist()}: SI rows {sorted(set(si) - set(ex))} outside the triangle"
     diffs = 0
-    for r, (ea, eb, xl, xr, kl, kr) in ex.items():
+    for r, (ea, eb, xl, xr, kl, kr, exact_l, exact_r) in ex.items():
         a, b = si.get(r, (0, 0))
         a, b = max(a, 0), min(b, width)
         ea_, eb_ = ea, eb
@@ -141,24 +166,17 @@ def check_spans(tri, rec, width, height):
         want = set() if ea_ is None else set(range(ea_, eb_))
         for c in got ^ want:
             X = c * SUB + SUB // 2
-            near_l = _drift_ok(X, xl, r - kl)
-            near_r = _drift_ok(X, xr, r - kr)
+            near_l = not exact_l and _drift_ok(X, xl, r - kl)
+            near_r = not exact_r and _drift_ok(X, xr, r - kr)
             assert near_l or near_r, (
                 f"triangle {tri.tolist()} row {r}: pixel {c} {'written outside' if c in got else 'missing from'} "
-                f"the exact coverage [{ea}, {eb}) (SI [{a}, {b})), beyond the SI drift")
+                f"the exact coverage [{ea}, {eb}) (SI [{a}, {b})), beyond the SI drift "
+                f"(edge registers exact: left {exact_l}, right {exact_r})")
             diffs += 1
     return diffs
 
 
 # ------------------------------------------------------------ generators
-def _front(tri):
-    """Reorder to the winding setup keeps (area < 0 in y-down)."""
-    t = np.asarray(tri, np.int64).reshape(1, 3, 2)
-    if area2_sub(t)[0] > 0:
-        t = t[:, ::-1]
-    return t[0]
-
-
 coord = st.integers(-8 * SUB, (W + 8) * SUB)
 ycoord = st.integers(-8 * SUB, (H + 8) * SUB)
 
@@ -166,7 +184,8 @@ ycoord = st.integers(-8 * SUB, (H + 8) * SUB)
 @st.composite
 def triangles(draw, reach=2 ** 15):
     """One triangle in sub-pixels, of a drawn kind."""
-    kind = draw(st.sampled_from(["general", "degenerate", "sliver", "tiny", "huge", "centres", "flat"]))
+    kind = draw(st.sampled_from(["general", "degenerate", "sliver", "tiny", "huge", "centres", "flat",
+                                 "vertical", "diag45"]))
     p0 = (draw(coord), draw(ycoord))
     if kind == "general":
         pts = [p0, (draw(coord), draw(ycoord)), (draw(coord), draw(ycoord))]
@@ -197,9 +216,18 @@ def triangles(draw, reach=2 ** 15):
     elif kind == "centres":      # every vertex on a pixel centre (+-1/256 px)
         pts = [((draw(st.integers(-2, W + 2)) * SUB + SUB // 2 + draw(st.integers(-1, 1))),
                 (draw(st.integers(-2, H + 2)) * SUB + SUB // 2 + draw(st.integers(-1, 1)))) for _ in range(3)]
-    else:                        # flat top or bottom, possibly on a centre row
+    elif kind == "flat":         # flat top or bottom, possibly on a centre row
         y = draw(st.sampled_from([p0[1], (p0[1] // SUB) * SUB + SUB // 2]))
         pts = [(p0[0], y), (draw(coord), y), (draw(coord), draw(ycoord))]
+    elif kind == "vertical":     # a vertical edge on a centre column: exact ties on every row
+        x = (p0[0] // SUB) * SUB + SUB // 2
+        pts = [(x, p0[1]), (x, draw(ycoord)), (draw(coord), draw(ycoord))]
+    else:                        # 45-degree edges through pixel centres (exact slope 1)
+        c = ((p0[0] // SUB) * SUB + SUB // 2, (p0[1] // SUB) * SUB + SUB // 2)
+        d = draw(st.integers(1, 24)) * SUB * draw(st.sampled_from([1, -1]))
+        e = draw(st.integers(1, 24)) * SUB * draw(st.sampled_from([1, -1]))
+        pts = [c, (c[0] + d, c[1] + d), draw(st.sampled_from([(c[0] + e, c[1] - e), (c[0] - e, c[1] + e),
+                                                              (draw(coord), draw(ycoord))]))]
     return _front(pts)
 
 
