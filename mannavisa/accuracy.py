@@ -163,22 +163,21 @@ def render_run(cfg: dict, frames: int = 1, mesh=None) -> Run:
     return run
 
 
-def render_window_triangles(cfg: dict, win: np.ndarray, normals: np.ndarray, eye: np.ndarray | None = None,
-                            method: str | None = None, lighting=None, renderer=None, maps=None):
-    """Set up and render window-space triangles directly (tests, probes).
+def window_parameter_sets(cfg: dict, win: np.ndarray, normals: np.ndarray, eye: np.ndarray | None = None,
+                          method: str | None = None, lighting=None):
+    """Set up window-space triangles as the node's setup stage does (and
+    extend them for fast Phong / polar angle) without rendering.
 
     win (N, 3, 4): x, y (down), depth, 1/w; normals (N, 3, 3) eye-space;
     eye (N, 3, 3) eye-space positions (default: 1/w-consistent points on
-    z = -1 / w, only the local viewer uses them).  Renders one frame and
-    returns (renderer, stats); stats["image"] is the frame, stats["coverage"]
-    the pixels it wrote, renderer.zf.zmem its z.
+    z = -1 / w, only the local viewer uses them).  Returns (packed rows,
+    phong side data or None, stats); stats["keep"] indexes the input.
     """
     from manna.extend import extend
     from manna.pipeline import shade_values
-    from manna.reflectance import Lighting, reflectance_maps
+    from manna.reflectance import Lighting
     from manna.setup import phong_side_data, setup
     from manna.transform import Triangles
-    from visa.renderer import VisaRenderer
     method = METHODS[method or cfg["visa"]["shading"]]
     lt = lighting if lighting is not None else Lighting(cfg, np.eye(4))
     win = np.asarray(win, np.float64)
@@ -206,6 +205,23 @@ def render_window_triangles(cfg: dict, win: np.ndarray, normals: np.ndarray, eye
     st["parameter_sets"] = int(len(packed))
     st["keep"] = keep
     st["packed"] = packed
+    return packed, side, st
+
+
+def render_window_triangles(cfg: dict, win: np.ndarray, normals: np.ndarray, eye: np.ndarray | None = None,
+                            method: str | None = None, lighting=None, renderer=None, maps=None):
+    """Set up and render window-space triangles directly (tests, probes).
+
+    Arguments as window_parameter_sets.  Renders one frame and returns
+    (renderer, stats); stats["image"] is the frame, stats["coverage"] the
+    pixels it wrote, renderer.zf.zmem its z.
+    """
+    from manna.reflectance import Lighting, reflectance_maps
+    from visa.renderer import VisaRenderer
+    method = METHODS[method or cfg["visa"]["shading"]]
+    lt = lighting if lighting is not None else Lighting(cfg, np.eye(4))
+    packed, side, st = window_parameter_sets(cfg, win, normals, eye, method.name, lt)
+    w, h = int(cfg["display"]["width"]), int(cfg["display"]["height"])
     vr = renderer if renderer is not None else VisaRenderer(cfg, lt)
     if method.uses_rm:
         vr.load_rm(0, maps if maps is not None else reflectance_maps(lt, int(cfg["visa"]["rm_size"])))

@@ -30,6 +30,20 @@ SCENES = {
         " {direction=[-1.0, 0.2, 0.5], color=[0.1, 0.3, 0.9]}]",
         "camera.eye=[0.3, -1.0, 2.2]", "visa.rm_size=90", "visa.atan_bits=7",
         "scene.spin_deg_per_frame=25"]),
+    # modes 3 and 4 against their own scalar references (extension records)
+    "sphere-fast-phong": ("sphere", 8, ["visa.shading=fast-phong", "scene.spin_deg_per_frame=13"]),
+    "torus-fast-phong-coloured-lights-infinite": ("torus", 8, [
+        "visa.shading=fast-phong", "visa.local_viewer=false", "visa.fcm_bits=2",
+        "scene.lights=[{direction=[1.0, 1.0, 1.0], color=[1.0, 0.4, 0.2]},"
+        " {direction=[-1.0, 0.2, 0.5], color=[0.1, 0.3, 0.9]}]",
+        "camera.eye=[0.3, -1.0, 2.2]", "scene.spin_deg_per_frame=21"]),
+    "torus-polar-angle": ("torus", 9, ["visa.shading=polar-angle", "camera.eye=[0.5, 1.2, 2.0]",
+                                       "scene.spin_deg_per_frame=15"]),
+    "sphere-polar-angle-coloured-lights-compact": ("sphere", 8, [
+        "visa.shading=polar-angle", "visa.paramset_layout=compact", "scene.material.shininess=0",
+        "scene.lights=[{direction=[0.2, 1.0, 1.0], color=[0.9, 0.9, 0.3]},"
+        " {direction=[-1.0, -0.4, 0.6], color=[0.2, 0.5, 1.0]}]",
+        "scene.spin_deg_per_frame=19"]),
 }
 
 

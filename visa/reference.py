@@ -5,20 +5,24 @@ visa.renderer.VisaRenderer) is held against, bit for bit.  It does nothing
 clever: it chains the scalar stage references one pixel at a time, in the
 hardware's order,
 
-    parameter set (visa.paramset.unpack)
+    parameter set (visa.paramset.unpack), extension record (visa.extension)
     -> scanline initializer + pixel coordinate calculator (visa.scanline)
     -> Z-filter (visa.zfilter.ZFilter.test_and_write)
     -> normal vector initializer + shader, Z-divider, arctan tables and
        reflectance-map address (visa.normal_shader)
        | Gouraud: lightness straight from the interpolated accumulators
        | Phong: float64 shading at the pixel centre (written here, on its own)
+       | fast Phong: the quantised quadratic of the extension record
+       |   evaluated directly at the pixel's offset (no forward differences)
+       | polar angle: the normal rebuilt from theta/pi, phi/pi on the 16-bit
+       |   path, the lighting model with the record's view vector
     -> HLS->RGB table row (visa.hls.table_row)
     -> frame-buffer bank write (visa.framebuffer.bank_of) and timing model.
 
-Per-pixel Python loops: use small frames only (tests, 64x48 .. 320x256).
+Fast Phong and polar angle share the SPEC table (visa.extension.spec_table)
+and end in a 12-bit lightness (coloured light: one per channel).
 
-Modes fast-phong (3) and polar-angle (4) carry an extension record
-(visa.extension); they are outside this reference (ValueError).
+Per-pixel Python loops: use small frames only (tests, 64x48 .. 320x256).
 """
 from __future__ import annotations
 
@@ -26,13 +30,14 @@ import math
 
 import numpy as np
 
+from . import extension
 from . import fixedpoint as fx
 from . import paramset as ps
 from .framebuffer import BANKS, FrameBuffer, bank_of
 from .hls import table_row
-from .normal_shader import atan_table, normal_initializer, rm_address
+from .normal_shader import atan_table, normal_initializer, path16, rm_address
 from .scanline import pixel_coordinate_calculator, scanline_initializer
-from .shading import MODE_GOURAUD, MODE_PHONG, MODE_RM
+from .shading import EXTENDED_MODES, MODE_FAST_PHONG, MODE_GOURAUD, MODE_PHONG, MODE_POLAR, MODE_RM
 from .zfilter import ZFilter
 
 RM_SLOTS = 8
@@ -49,6 +54,58 @@ def gouraud_level(acc: int) -> int:
     """s1.30 lightness accumulator -> 12-bit HLS table address."""
     lv = (acc + (1 << (GOURAUD_SHIFT - 1))) >> GOURAUD_SHIFT
     return min(max(lv, 0), fx.RM_ONE)
+
+
+def lightness12(v: float) -> int:
+    """Float lightness (modes 3, 4) -> 12-bit HLS table address, clamped."""
+    return 0 if v <= 0.0 else fx.RM_ONE if v >= 1.0 else int(math.floor(v * fx.RM_ONE + 0.5))
+
+
+def spec_read(r: int, spec) -> float:
+    """SPEC table at round(r 2^SPEC_BITS) of an s.28 value r, clamped to
+    t in [0, 1]."""
+    sh = fx.FP_FRAC_BITS - fx.SPEC_BITS
+    return spec[min(max((r + (1 << (sh - 1))) >> sh, 0), 1 << fx.SPEC_BITS)]
+
+
+def fast_phong_lightness(coef, xp: int, yp: int, lcols, mat, spec) -> list[float]:
+    """Fast Phong (mode 3) at integer offset (x', y') from the reference
+    pixel: per light the quantised quadratics f = c0 + c1 x' + c2 y' +
+    c3 x'^2 + c4 x'y' + c5 y'^2 (s3.28, exact in integers), d diffuse and r
+    specular; where d > 0: kd-gain d + SPEC[r].  Returns L = ka + sum per
+    channel."""
+    ka, kd = float(mat[0]), float(mat[1])
+    gain = 1.0 if kd > 0 else 0.0       # kd is folded into d (manna.extend)
+    lum = [ka, ka, ka]
+    for l, col in enumerate(lcols):
+        d, r = (c[0] + c[1] * xp + c[2] * yp + c[3] * xp * xp + c[4] * xp * yp + c[5] * yp * yp
+                for c in (coef[l][0], coef[l][1]))
+        if d > 0:
+            t = gain * d * (1.0 / (1 << fx.FP_FRAC_BITS)) + spec_read(r, spec)
+            lum = [lum[c] + t * float(col[c]) for c in range(3)]
+    return lum
+
+
+def polar_lightness(n_acc, v, lights, lcols, mat, spec) -> list[float]:
+    """Polar angle (mode 4): theta/pi, phi/pi from the 16-bit path of the
+    first two accumulators; n = (sin th sin ph, cos th, sin th cos ph);
+    where N.L > 0: kd N.L + SPEC[R.V] (R.V > 0, quantised to s.28 first),
+    V the extension record's view vector.  Returns L = ka + sum per channel."""
+    scale = math.pi / (1 << fx.POLAR_PATH_FRAC_BITS)
+    th, ph = path16(n_acc[0]) * scale, path16(n_acc[1]) * scale
+    n = (math.sin(th) * math.sin(ph), math.cos(th), math.sin(th) * math.cos(ph))
+    ka, kd = float(mat[0]), float(mat[1])
+    lum = [ka, ka, ka]
+    for d, col in zip(lights, lcols):
+        ndl = n[0] * d[0] + n[1] * d[1] + n[2] * d[2]
+        if ndl > 0.0:
+            r = [2.0 * ndl * n[c] - d[c] for c in range(3)]
+            rv = r[0] * v[0] + r[1] * v[1] + r[2] * v[2]
+            t = kd * ndl
+            if rv > 0.0:
+                t += spec_read(int(math.floor(rv * (1 << fx.FP_FRAC_BITS) + 0.5)), spec)
+            lum = [lum[c] + t * float(col[c]) for c in range(3)]
+    return lum
 
 
 def _hls_value(n1: float, n2: float, h: float) -> float:
@@ -178,13 +235,38 @@ class ReferenceVisa:
         return self.fb.image()
 
     def render(self, packed, side=None, fields=None) -> int:
-        f = fields if fields is not None else ps.unpack(packed, self.layout)
+        """Packed rows (modes 3/4: each parameter set followed by its
+        extension record) or fields (the extension bytes in fields["ext"]);
+        returns the batch's VISA time in ps."""
+        if fields is not None:
+            f, ext = fields, fields.get("ext")
+        else:
+            base, ext = extension.split_records(packed, self.layout)
+            f = ps.unpack(base, self.layout)
+        if ext is not None and len(f["ctrl"]):
+            ext = np.asarray(ext, np.uint8).reshape(len(f["ctrl"]), -1)
         t0 = self.t
         for k in range(len(f["ctrl"])):
             p = {name: (tuple(int(c) for c in f[name][k]) if f[name].ndim > 1 else int(f[name][k]))
                  for name in ps.FIELDS}
-            self._triangle(p, None if side is None else side[k])
+            self._triangle(p, None if side is None else side[k], self._ext(p, ext, k))
         return self.t - t0
+
+    def _ext(self, p: dict, ext, k: int):
+        """Set k's extension record: coefficients (L, 2, 6) as Python ints
+        (fast Phong), the view vector (polar angle), or None."""
+        mode = p["ctrl"] & ps.MODE_MASK
+        if mode not in EXTENDED_MODES:
+            return None
+        if ext is None:
+            raise ValueError(f"mode {mode} parameter set {k} without its extension record")
+        rec = extension.unpack_ext(ext[k:k + 1], mode)[0]
+        if mode == MODE_POLAR:
+            return [float(c) for c in rec]
+        if rec.shape[0] != max(len(self.lights), 1):
+            raise ValueError(f"fast-Phong extension for {rec.shape[0]} light(s), "
+                             f"the frame has {len(self.lights)}")
+        return rec.tolist()
 
     def end_frame(self) -> dict:
         init_entries = self.zf.end_frame()
@@ -207,11 +289,13 @@ class ReferenceVisa:
             self._rows[key] = table_row(hue, sat)
         return self._rows[key]
 
-    def _triangle(self, p: dict, sd):
+    def _triangle(self, p: dict, sd, ext=None):
         ctrl = p["ctrl"]
         mode = ctrl & ps.MODE_MASK
         rmi = (ctrl >> ps.RM_SHIFT) & 7
         coloured = bool(ctrl & ps.COLOURED_BIT)
+        if coloured:
+            rmi = min(rmi, RM_SLOTS - 3)     # R, G, B maps at rmi..rmi+2
         ztest, zwrite = bool(ctrl & ps.ZTEST_BIT), bool(ctrl & ps.ZWRITE_BIT)
         # RGB-write enable clear: the frame-buffer cycle still happens (same
         # timing and counts) with the colour lanes masked
@@ -223,8 +307,9 @@ class ReferenceVisa:
         W = self.width
         # The XYZ pipeline (SI -> FIFO -> PCC) and the RGB pipeline (normal
         # initializer -> shader) run side by side on the same spans.
-        pcc = pixel_coordinate_calculator(p, W)
-        for row, a, b, n_start in normal_initializer(p, scanline_initializer(p, W)):
+        H = self.height
+        pcc = pixel_coordinate_calculator(p, W, height=H)
+        for row, a, b, n_start in normal_initializer(p, scanline_initializer(p, W, H)):
             self.t += self.t_scan
             self.counts["scanlines"] += 1
             n = list(n_start)
@@ -234,7 +319,7 @@ class ReferenceVisa:
                 self.t += self.t_pix
                 self.counts["pixels_generated"] += 1
                 if self._z_test(row * W + x, z, ztest, zwrite):
-                    rgb = self._shade(mode, n, rmi, coloured, row_rgb, x, row, sd, p)
+                    rgb = self._shade(mode, n, rmi, coloured, row_rgb, x, row, sd, p, ext)
                     if rgb_write:
                         self.fb.color[half, row * W + x] = rgb
                     self._bank_write(x, row)
@@ -264,18 +349,28 @@ class ReferenceVisa:
             zf.fcm[pix] = zf.fc
         return vis
 
-    def _shade(self, mode, n, rmi, coloured, row_rgb, x, row, sd, p):
+    def _shade(self, mode, n, rmi, coloured, row_rgb, x, row, sd, p, ext):
         if mode == MODE_RM:
             j, i = rm_address(n, self.atan_tab, self.rm_size, self.atan_bits)
+            # 12-bit entries: a larger word reads as full lightness
             if coloured:
-                return [row_rgb[int(self.rms[rmi + c, j, i]), c] for c in range(3)]
-            return row_rgb[int(self.rms[rmi, j, i])]
+                return [row_rgb[min(int(self.rms[rmi + c, j, i]), fx.RM_ONE), c] for c in range(3)]
+            return row_rgb[min(int(self.rms[rmi, j, i]), fx.RM_ONE)]
         if mode == MODE_GOURAUD:
             return [row_rgb[gouraud_level(n[c]), c] for c in range(3)]
-        if mode != MODE_PHONG:
-            raise ValueError(f"shading mode {mode}: not covered by the scalar reference")
-        return phong_pixel(x + 0.5, row + 0.5, sd, self.lights, self.lcols, self.mat,
-                           self.local_viewer, p["hue"] * 360.0 / 65536.0, p["sat"] / 255.0)
+        if mode == MODE_PHONG:
+            return phong_pixel(x + 0.5, row + 0.5, sd, self.lights, self.lcols, self.mat,
+                               self.local_viewer, p["hue"] * 360.0 / 65536.0, p["sat"] / 255.0)
+        spec = extension.spec_table(self.mat[2], self.mat[3])
+        if mode == MODE_FAST_PHONG:
+            lum = fast_phong_lightness(ext, x - p["xref"], row - p["y0"], self.lcols, self.mat, spec)
+        elif mode == MODE_POLAR:
+            lum = polar_lightness(n, ext, self.lights, self.lcols, self.mat, spec)
+        else:
+            raise ValueError(f"shading mode {mode}: not a shading method")
+        if coloured:
+            return [row_rgb[lightness12(lum[c]), c] for c in range(3)]
+        return row_rgb[lightness12(lum[0])]
 
     def _bank_write(self, x: int, row: int):
         """The image bus takes one write per t_fb_write; the bank's

@@ -25,9 +25,10 @@ def span_pixels(x_left: int, x_right: int, width: int) -> tuple[int, int]:
     return max(a, 0), min(b, width)
 
 
-def scanline_initializer(p: dict, width: int):
+def scanline_initializer(p: dict, width: int, height: int | None = None):
     """Yield (row, x_a, x_b, dx0) per scanline of one parameter set (scalar
-    ints); dx0 = x_a - x_ref feeds step 3 of the normal vector initializer."""
+    ints); dx0 = x_a - x_ref feeds step 3 of the normal vector initializer.
+    With `height`, a row off the display has an empty span (x_a = x_b)."""
     ctrl = p["ctrl"]
     long_left = bool(ctrl & ps.LONG_LEFT_BIT)
     xl, xr = p["xl"], p["xr"]
@@ -41,6 +42,8 @@ def scanline_initializer(p: dict, width: int):
                 xl, dxl = p["xm"], p["dxll"]
         for _ in range(p["n1"] if part == 0 else p["n2"]):
             a, b = span_pixels(xl, xr, width)
+            if height is not None and not 0 <= row < height:
+                b = a
             yield row, a, b, a - p["xref"]
             xl += dxl
             xr += dxr
@@ -53,11 +56,12 @@ def z_round(zacc: int) -> int:
     return min(max(z, 0), fx.Z_FAR)
 
 
-def pixel_coordinate_calculator(p: dict, width: int, fifo_depth: int = 16):
+def pixel_coordinate_calculator(p: dict, width: int, fifo_depth: int = 16,
+                                height: int | None = None):
     """Yield (x, y, z24) for every pixel of one parameter set, through a
     bounded FIFO between the SI and the PCC (order is preserved)."""
     fifo: deque = deque()
-    si = scanline_initializer(p, width)
+    si = scanline_initializer(p, width, height)
     zm = p["z"]
     done = False
     while not done or fifo:
