@@ -40,6 +40,7 @@ from visa import paramset
 from visa.reference import RM_SLOTS, ReferenceVisa
 from visa.renderer import VisaRenderer
 from visa.shading import MODE_GOURAUD, MODE_RM
+from visa.zfilter import ZFilter
 
 SUB = fx.SUBPIXEL
 #: examples per shading mode; REFERENCE_EXAMPLES=500 for a long campaign
@@ -260,31 +261,27 @@ def test_kernel_equals_reference_on_random_scenes(method, data):
 
 
 # ------------------------------------------------------------ the comparison can fail
+_TEST_AND_WRITE = ZFilter.test_and_write
+
+
 def _test_and_write_le(self, p, z):
     """ZFilter.test_and_write with the z test "less or equal"."""
-    if self.fcm[p] != self.fc:
-        self.skipped += 1
-        self.zmem[p], self.fcm[p] = z, self.fc
+    if self.fcm[p] == self.fc and z == self.zmem[p]:
+        self.comparisons += 1
         return True
-    self.comparisons += 1
-    if z <= self.zmem[p]:
-        self.zmem[p] = z
-        return True
-    return False
+    return _TEST_AND_WRITE(self, p, z)
 
 
 def _test_and_write_older(self, p, z):
     """ZFilter.test_and_write taking "FCM older than FC" for stale: right
-    until the frame counter wraps."""
-    if self.fcm[p] < self.fc:
-        self.skipped += 1
-        self.zmem[p], self.fcm[p] = z, self.fc
-        return True
-    self.comparisons += 1
-    if z < self.zmem[p]:
-        self.zmem[p] = z
-        return True
-    return False
+    until the frame counter wraps, then a stale entry looks current."""
+    if self.fcm[p] > self.fc:
+        self.comparisons += 1
+        if z < self.zmem[p]:
+            self.zmem[p] = z
+            return True
+        return False
+    return _TEST_AND_WRITE(self, p, z)
 
 
 def _span_pixels_slip(end):

@@ -94,18 +94,23 @@ def polar_lightness(n_acc, v, lights, lcols, mat, spec) -> list[float]:
     scale = math.pi / (1 << fx.POLAR_PATH_FRAC_BITS)
     th, ph = path16(n_acc[0]) * scale, path16(n_acc[1]) * scale
     n = (math.sin(th) * math.sin(ph), math.cos(th), math.sin(th) * math.cos(ph))
-    ka, kd = float(mat[0]), float(mat[1])
-    lum = [ka, ka, ka]
+
+    def specular(rv):
+        return spec_read(int(math.floor(rv * (1 << fx.FP_FRAC_BITS) + 0.5)), spec) if rv > 0.0 else 0.0
+    return lighting_model(n, v, lights, lcols, float(mat[0]), float(mat[1]), specular)
+
+
+def lighting_model(n, v, lights, lcols, ka: float, kd: float, specular) -> list[float]:
+    """L_c = ka + sum over lights with N.L > 0 of (kd N.L + specular(R.V))
+    color_c (unclamped), R = 2 (N.L) N - L."""
+    out = [ka, ka, ka]
     for d, col in zip(lights, lcols):
         ndl = n[0] * d[0] + n[1] * d[1] + n[2] * d[2]
         if ndl > 0.0:
             r = [2.0 * ndl * n[c] - d[c] for c in range(3)]
-            rv = r[0] * v[0] + r[1] * v[1] + r[2] * v[2]
-            t = kd * ndl
-            if rv > 0.0:
-                t += spec_read(int(math.floor(rv * (1 << fx.FP_FRAC_BITS) + 0.5)), spec)
-            lum = [lum[c] + t * float(col[c]) for c in range(3)]
-    return lum
+            t = kd * ndl + specular(r[0] * v[0] + r[1] * v[1] + r[2] * v[2])
+            out = [out[c] + t * float(col[c]) for c in range(3)]
+    return out
 
 
 def _hls_value(n1: float, n2: float, h: float) -> float:
@@ -154,18 +159,12 @@ def phong_pixel(xc: float, yc: float, sd, lights, lcols, mat, local_viewer: bool
     else:
         v = [0.0, 0.0, 1.0]
     ka, kd, ks, shin = (float(m) for m in mat)
-    out = [ka, ka, ka]
-    for d, col in zip(lights, lcols):
-        ndl = n[0] * d[0] + n[1] * d[1] + n[2] * d[2]
-        if ndl > 0.0:
-            r = [2.0 * ndl * n[c] - d[c] for c in range(3)]
-            rv = r[0] * v[0] + r[1] * v[1] + r[2] * v[2]
-            t = kd * ndl
-            if rv > 0.0:
-                t += ks * rv ** shin
-            elif shin == 0.0:
-                t += ks                  # the convention max(R.V, 0)^0 = 1
-            out = [out[c] + t * col[c] for c in range(3)]
+
+    def specular(rv):
+        if rv > 0.0:
+            return ks * rv ** shin
+        return ks if shin == 0.0 else 0.0        # the convention max(R.V, 0)^0 = 1
+    out = lighting_model(n, v, lights, lcols, ka, kd, specular)
     rgb = []
     for c in range(3):
         lv = min(max(out[c], 0.0), 1.0)
