@@ -45,7 +45,10 @@ from visa.zfilter import ZFilter
 SUB = fx.SUBPIXEL
 #: examples per shading mode; REFERENCE_EXAMPLES=500 for a long campaign
 N_EXAMPLES = int(os.environ.get("REFERENCE_EXAMPLES", "30"))
-PROPS = settings(max_examples=N_EXAMPLES, deadline=None, derandomize=True, database=None,
+#: no shrinking unless REFERENCE_SHRINK=1: shrinking a failing scene takes
+#: minutes per mode (a failure still prints its example)
+PHASES = [Phase.explicit, Phase.generate] + ([Phase.shrink] if os.environ.get("REFERENCE_SHRINK") else [])
+PROPS = settings(max_examples=N_EXAMPLES, deadline=None, derandomize=True, database=None, phases=PHASES,
                  suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large])
 MODES = ("reflectance-map", "gouraud", "phong", "fast-phong", "polar-angle")
 SIZES = ((48, 40), (64, 48), (96, 64))
