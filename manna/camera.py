@@ -91,3 +91,48 @@ def window_coords(clip: np.ndarray, width: int, height: int) -> np.ndarray:
     out[..., 2] = (ndc[..., 2] + 1.0) * 0.5
     out[..., 3] = inv_w
     return out
+
+
+#: framing: the scene fills this fraction of the view's half width and
+#: half height (a 5 % border each side)
+FIT_FILL = 0.9
+
+
+def fit_view(points, direction, up, fov_y_deg: float, aspect: float, fill: float = FIT_FILL):
+    """Place a camera looking along `direction` so that every point is in
+    view: the scene's extent fills `fill` of the tighter of the two half
+    angles of a gluPerspective(fov_y, aspect) frustum.
+
+    Returns (eye, target, nearest, farthest): target is the middle of the
+    points' extent in the view's own axes, eye = target - distance *
+    direction, nearest / farthest the depths (along the view direction)
+    of the nearest and farthest point.  None when there is nothing to
+    frame (no finite points, or all of them in one spot).
+    """
+    p = np.asarray(points, np.float64).reshape(-1, 3)
+    p = p[np.isfinite(p).all(axis=1)]
+    if not len(p):
+        return None
+    f = np.asarray(direction, np.float64)
+    f = f / np.linalg.norm(f)
+    s = np.cross(f, np.asarray(up, np.float64))
+    s /= np.linalg.norm(s)
+    u = np.cross(s, f)
+    basis = np.stack([s, u, f])               # rows: right, up, forward
+    q = p @ basis.T                            # the points in the view's axes
+    lo, hi = q.min(axis=0), q.max(axis=0)
+    mid = 0.5 * lo + 0.5 * hi                  # no overflow for huge extents
+    half = 0.5 * hi - 0.5 * lo
+    radius = float(np.max(half))
+    if not (radius > 0.0 and math.isfinite(radius)):
+        return None
+    q = q - mid
+    ty = fill * math.tan(math.radians(fov_y_deg) / 2.0)
+    tx = ty * aspect
+    # a point at (x, y, z) is in view from distance d when |x| <= tx (d + z)
+    # and |y| <= ty (d + z); the nearest point keeps a tenth of the extent
+    need = np.maximum(np.abs(q[:, 0]) / tx, np.abs(q[:, 1]) / ty) - q[:, 2]
+    d = max(float(need.max()), 0.1 * radius - float(q[:, 2].min()))
+    target = mid @ basis
+    eye = target - d * f
+    return eye, target, d + float(q[:, 2].min()), d + float(q[:, 2].max())

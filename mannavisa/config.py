@@ -24,6 +24,7 @@ try:
 except ModuleNotFoundError:  # Python < 3.11
     import tomli as tomllib
 
+from manna.scene import framed_camera
 from mannavisa.errors import ConfigError
 from visa import shading
 
@@ -174,6 +175,7 @@ class Key:
     doc: str = ""
     optional: bool = False       # None allowed (means "not set")
     items: dict | None = None    # kind "tables": schema of each entry
+    default_doc: str = ""        # how the default is chosen, when it is not one value
 
 
 LIGHT_SCHEMA: dict[str, Key] = {
@@ -189,7 +191,7 @@ SCHEMA: dict[str, Key] = {
     "scene.saturation": Key("float", 0.8, between(0, 1), "object colour saturation"),
     "scene.transform": Key("mat4", None, None, "model matrix, 4x4 row-major", optional=True),
     "scene.spin_deg_per_frame": Key("float", 0.0, None, "rotation about y per frame, degrees"),
-    "scene.polygon_pixels": Key("float", 15.0, gt(0), "mean on-screen polygon size, built-in scenes"),
+    "scene.polygon_pixels": Key("float", 15.0, gt(0), "mean on-screen polygon size, pixels: sizes the triangles of a built-in scene (ignored for a .obj/.ply mesh)"),
     "scene.material.ka": Key("float", 0.1, between(0, 1), "ambient coefficient"),
     "scene.material.kd": Key("float", 0.7, between(0, 1), "diffuse coefficient"),
     "scene.material.ks": Key("float", 0.5, between(0, 1), "specular coefficient"),
@@ -197,8 +199,10 @@ SCHEMA: dict[str, Key] = {
     "scene.lights": Key("tables", [{"direction": [1.0, 1.0, 1.0], "color": [1.0, 1.0, 1.0]}],
                         at_most(8), "directional lights ([[scene.lights]]; [] = ambient only)",
                         items=LIGHT_SCHEMA),
-    "camera.eye": Key("vec3", [0.0, 0.0, 3.0], None, "eye position"),
-    "camera.target": Key("vec3", [0.0, 0.0, 0.0], None, "point looked at"),
+    "camera.fit": Key("str", "auto", one_of("auto", "off"), "auto: frame the scene's bounds along the view direction target - eye; off: the camera as given",
+                      default_doc='"auto", or "off" when camera.eye is given'),
+    "camera.eye": Key("vec3", [0.0, 0.0, 3.0], None, "eye position (with fit = auto: only the view direction counts)"),
+    "camera.target": Key("vec3", [0.0, 0.0, 0.0], None, "point looked at (with fit = auto: only the view direction counts)"),
     "camera.up": Key("vec3", [0.0, 1.0, 0.0], nonzero, "up vector"),
     "camera.fov_y": Key("float", 45.0, strictly_between(0, 180), "vertical field of view, degrees"),
     "camera.near": Key("float", 0.1, gt(0), "near plane distance"),
@@ -390,8 +394,18 @@ def _err(msg: str) -> ConfigError:
 # --- building -----------------------------------------------------------------
 
 def _unknown(where: str, path: str) -> ConfigError:
-    return _err(f"{where}: unknown key '{path}'"
-                + _suggest(path, list(SCHEMA) + sorted(_sections(SCHEMA))))
+    """Unknown key: suggest a real key of the same section (compared by
+    the name inside the section), at top level a section, or nothing."""
+    sec, _, leaf = path.rpartition(".")
+    if sec:
+        inside = {p[len(sec) + 1:]: p for p in list(SCHEMA) + sorted(_sections(SCHEMA))
+                  if p.startswith(sec + ".")}
+        m = difflib.get_close_matches(leaf, list(inside), n=1, cutoff=0.6)
+        hint = f"; did you mean '{inside[m[0]]}'?" if m else ""
+    else:
+        hint = _suggest(path, sorted(s for s in _sections(SCHEMA) if "." not in s)
+                        + [p for p in SCHEMA if "." not in p])
+    return _err(f"{where}: unknown key '{path}'" + hint)
 
 
 def _flatten(raw: dict, where: str, flat: dict, prefix: str = "") -> None:
@@ -426,20 +440,34 @@ def _parse_override(arg: str) -> tuple[str, Any, str]:
     return key, value, where
 
 
-def _resolve_mesh(mesh: str, base_dir: Path | None, from_cli: bool) -> str:
-    if mesh in BUILTIN_MESHES or Path(mesh).is_absolute():
-        return mesh
-    in_base = base_dir / mesh if base_dir is not None else None
+def _resolve_mesh(mesh: str, base_dir: Path | None, from_cli: bool) -> tuple[str | None, list[Path]]:
+    """(the mesh file's path, or None when it is in none of the places
+    looked in; those places)."""
+    if mesh in BUILTIN_MESHES:
+        return mesh, []
+    p = Path(mesh)
+    if p.is_absolute():
+        return (mesh if p.exists() else None), [p.parent]
     # --set paths are relative to the CWD first; file paths to the file's dir
-    if from_cli and Path(mesh).exists():
-        return mesh
-    if in_base is not None and in_base.exists():
-        return str(in_base)
-    return mesh
+    looked = [Path.cwd()]
+    if base_dir is not None:
+        looked = looked + [base_dir] if from_cli else [base_dir] + looked
+    for d in looked:
+        if (d / p).exists():
+            return (mesh if d == Path.cwd() else str(d / p)), looked
+    return None, looked
+
+
+def _places(dirs: list[Path]) -> str:
+    names = []
+    for d in dirs:
+        a = d.resolve()
+        names.append(f"{a}/" + (" (the current directory)" if a == Path.cwd().resolve() else ""))
+    return " and ".join(dict.fromkeys(names))
 
 
 def _build(raw: dict, source: str, overrides: Iterable[str] | None,
-           base_dir: Path | None) -> dict:
+           base_dir: Path | None, notes: list | None = None) -> dict:
     flat: dict[str, tuple[Any, str]] = {}
     if not isinstance(raw, dict):
         raise _err(f"{source}: expected a table at top level, got {_describe(raw)}")
@@ -467,8 +495,12 @@ def _build(raw: dict, source: str, overrides: Iterable[str] | None,
     h = scene["hue"] % 360.0
     scene["hue"] = 0.0 if h >= 360.0 else h  # (-tiny) % 360 rounds to 360
     if "scene.mesh" in flat:
-        scene["mesh"] = _resolve_mesh(scene["mesh"], base_dir,
-                                      flat["scene.mesh"][1].startswith("--set "))
+        where = flat["scene.mesh"][1]
+        found, looked = _resolve_mesh(scene["mesh"], base_dir, where.startswith("--set "))
+        if found is None:
+            raise _err(f"{where}: scene.mesh: no mesh file {_fmt(scene['mesh'])} "
+                       f"(looked in {_places(looked)})")
+        scene["mesh"] = found
 
     explicit = set(flat)
     for check in CHECKS:
@@ -477,17 +509,65 @@ def _build(raw: dict, source: str, overrides: Iterable[str] | None,
             keys, msg = bad
             where = next((flat[k][1] for k in keys if k in flat), source)
             raise _err(f"{where}: {msg}")
+    bad = _fit_camera(cfg, explicit, notes)
+    if bad:
+        keys, msg = bad
+        where = next((flat[k][1] for k in keys if k in flat), source)
+        raise _err(f"{where}: {msg}")
+    if "scene.polygon_pixels" in explicit and scene["mesh"] not in BUILTIN_MESHES and notes is not None:
+        notes.append("scene.polygon_pixels is ignored: it sizes the triangles of built-in scenes only, "
+                     f"and scene.mesh is a file ({Path(scene['mesh']).name})")
     return cfg
 
 
+def _fit_camera(cfg: dict, explicit: set[str], notes: list | None):
+    """camera.fit: "auto" unless the config gives camera.eye.  Auto frames
+    the scene (manna.scene.framed_camera) and leaves fit = "off" with the
+    camera it chose, so the resolved config reproduces the frames."""
+    cam = cfg["camera"]
+    if "camera.fit" not in explicit:
+        cam["fit"] = "off" if "camera.eye" in explicit else "auto"
+    if cam["fit"] != "auto":
+        return None
+    cam["fit"] = "off"
+    fc = framed_camera(cfg)
+    if fc is None:
+        if notes is not None:
+            notes.append("camera.fit = auto: nothing to frame (no triangles, or all in one "
+                         "spot): the camera as given")
+        return None
+    cam["eye"], cam["target"] = fc["eye"], fc["target"]
+    for k in ("near", "far"):
+        if f"camera.{k}" not in explicit:
+            cam[k] = fc[k]
+    if not cam["far"] > cam["near"]:
+        return (("camera.near", "camera.far"),
+                f"camera.near: must be less than camera.far ({_fmt(cam['far'])}) of the framed "
+                f"scene, got {_fmt(cam['near'])}")
+    st = cfg["stereo"]
+    conv0 = SCHEMA["stereo.convergence"].default
+    if "stereo.convergence" not in explicit:
+        st["convergence"] = fc["distance"]
+    if "stereo.eye_separation" not in explicit:   # the default ratio to the default distance
+        st["eye_separation"] = SCHEMA["stereo.eye_separation"].default * fc["distance"] / conv0
+    if notes is not None:
+        v = ", ".join(f"{x:.4g}" for x in cam["eye"])
+        t = ", ".join(f"{x:.4g}" for x in cam["target"])
+        notes.append(f"camera framed (camera.fit = auto): eye [{v}], target [{t}], "
+                     f"near {cam['near']:.4g}, far {cam['far']:.4g}")
+    return None
+
+
 def config_from_text(text: str, source: str = "<text>", overrides: Iterable[str] = (),
-                     base_dir: str | Path | None = None) -> dict:
-    """Parse TOML text and build a config (``source`` names it in errors)."""
+                     base_dir: str | Path | None = None, notes: list | None = None) -> dict:
+    """Parse TOML text and build a config (``source`` names it in errors;
+    ``notes`` collects one-line remarks for the user: the framed camera, a
+    key that does not apply)."""
     try:
         raw = tomllib.loads(text)
     except (ValueError, RecursionError) as e:  # TOMLDecodeError is a ValueError
         raise _err(f"{source}: TOML syntax error: {' '.join(str(e).split())}") from None
-    return _build(raw, source, overrides, Path(base_dir) if base_dir is not None else None)
+    return _build(raw, source, overrides, Path(base_dir) if base_dir is not None else None, notes)
 
 
 def config_from_dict(d: dict, source: str = "<dict>", overrides: Iterable[str] = ()) -> dict:
@@ -495,10 +575,11 @@ def config_from_dict(d: dict, source: str = "<dict>", overrides: Iterable[str] =
     return _build(d, source, overrides, None)
 
 
-def load_config(path: str | Path | None, overrides: Iterable[str] = ()) -> dict:
-    """Read a TOML config file (None: defaults), apply overrides, validate."""
+def load_config(path: str | Path | None, overrides: Iterable[str] = (), notes: list | None = None) -> dict:
+    """Read a TOML config file (None: defaults), apply overrides, validate,
+    frame the camera (camera.fit); notes: see config_from_text."""
     if path is None:
-        return _build({}, "<defaults>", overrides, None)
+        return _build({}, "<defaults>", overrides, None, notes)
     src = str(path)
     p = Path(path)
     try:
@@ -513,7 +594,7 @@ def load_config(path: str | Path | None, overrides: Iterable[str] = ()) -> dict:
         text = data.decode("utf-8")
     except UnicodeDecodeError as e:
         raise _err(f"{src}: not UTF-8 text (bad byte at offset {e.start})") from None
-    return config_from_text(text, src, overrides, p.parent)
+    return config_from_text(text, src, overrides, p.parent, notes)
 
 
 def defaults() -> dict:

@@ -36,14 +36,24 @@ def test_defaults():
     assert c["scene"]["transform"] is None
     assert c["scene"]["material"] == {"ka": 0.1, "kd": 0.7, "ks": 0.5, "shininess": 32.0}
     assert c["scene"]["lights"] == [{"direction": [1.0, 1.0, 1.0], "color": [1.0, 1.0, 1.0]}]
-    assert c["camera"] == {"eye": [0.0, 0.0, 3.0], "target": [0.0, 0.0, 0.0],
-                           "up": [0.0, 1.0, 0.0], "fov_y": 45.0, "near": 0.1, "far": 100.0}
+    # the schema's camera, as given (camera.fit = "off")
+    assert load_config(None, ["camera.fit=off"])["camera"] == {
+        "fit": "off", "eye": [0.0, 0.0, 3.0], "target": [0.0, 0.0, 0.0],
+        "up": [0.0, 1.0, 0.0], "fov_y": 45.0, "near": 0.1, "far": 100.0}
+    # no camera.eye: camera.fit = "auto" frames the unit sphere along -z, and
+    # the resolved config holds the camera it chose (fit "off")
+    cam = c["camera"]
+    assert cam["fit"] == "off" and cam["target"] == [0.0, 0.0, 0.0] and cam["up"] == [0.0, 1.0, 0.0]
+    assert cam["eye"][:2] == [0.0, 0.0] and 2.5 < cam["eye"][2] < 3.0
+    assert 0.5 < cam["near"] < cam["eye"][2] - 1.0 and cam["far"] > cam["eye"][2] + 1.0
+    assert c["stereo"]["convergence"] == cam["eye"][2]
+    assert c["stereo"]["eye_separation"] == pytest.approx(0.1 * cam["eye"][2] / 3.0)
     assert (c["display"]["width"], c["display"]["height"]) == (1280, 1024)
     assert c["visa"]["shading"] == "reflectance-map" and c["visa"]["rm_size"] == 180
     assert c["visa"]["local_viewer"] is True and c["visa"]["atan_bits"] == 10
     assert c["system"]["output"] == "mono" and c["system"]["channels"] == 1
     assert c["system"]["manna_nodes"] == 8 and c["system"]["batch_size"] == 64
-    assert c["stereo"] == {"eye_separation": 0.1, "convergence": 3.0}
+    assert load_config(None, ["camera.fit=off"])["stereo"] == {"eye_separation": 0.1, "convergence": 3.0}
     assert c["look_around"] == {"fov_x_deg": 0.0}
     assert c["manna"]["clock_hz"] == 50e6 and c["manna"]["cpus_per_node"] == 2
     # every schema key appears, nested by its dotted path
@@ -201,10 +211,15 @@ def test_enum_error_suggests():
     assert msg.startswith("configs/x.toml: system.topology: must be one of auto, single, clustered")
 
 
-def test_mesh_name_errors():
+def test_mesh_name_errors(tmp_path, monkeypatch):
     msg = err(config_from_text, '[scene]\nmesh = "sphare"', "f.toml")
     assert msg.startswith("f.toml: scene.mesh: must be one of sphere, torus, spheres or a .obj/.ply path")
     assert "did you mean 'sphere'?" in msg
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "models").mkdir()
+    (tmp_path / "models/bunny.obj").write_text("")
+    (tmp_path / "x.PLY").write_text("ply\nformat ascii 1.0\nelement vertex 0\nproperty float x\n"
+                                    "property float y\nproperty float z\nend_header\n")
     for ok in ("torus", "spheres", "models/bunny.obj", "x.PLY"):
         assert config_from_dict({"scene": {"mesh": ok}})["scene"]["mesh"] == ok
 
@@ -370,10 +385,16 @@ def test_mesh_path_resolution(tmp_path, monkeypatch):
     p = cfgdir / "x.toml"
     for mesh, expect in [("here.obj", str(cfgdir / "here.obj")),  # next to the config file
                          ("cwd.obj", "cwd.obj"),                  # else relative to CWD
-                         ("missing.ply", "missing.ply"),          # left for the loader
                          ("sphere", "sphere")]:
         p.write_text(f'[scene]\nmesh = "{mesh}"\n')
         assert load_config(p)["scene"]["mesh"] == expect
+    # a mesh file in neither place: the key and both places are named
+    p.write_text('[scene]\nmesh = "missing.ply"\n')
+    assert err(load_config, p) == (f"{p}: scene.mesh: no mesh file 'missing.ply' (looked in "
+                                   f"{cfgdir.resolve()}/ and {tmp_path.resolve()}/ (the current directory))")
+    assert err(load_config, p, ["scene.mesh=spot.obj"]) == (
+        f"--set scene.mesh=spot.obj: scene.mesh: no mesh file 'spot.obj' (looked in "
+        f"{tmp_path.resolve()}/ (the current directory) and {cfgdir.resolve()}/)")
     rel = load_config("configs/x.toml", ["scene.mesh=here.obj"])["scene"]["mesh"]
     assert rel == str(cfgdir.relative_to(tmp_path) / "here.obj")
 
@@ -388,7 +409,9 @@ def test_dump_round_trip_defaults(tmp_path):
     assert load_config(p) == c
 
 
-def test_dump_round_trip_full(tmp_path):
+def test_dump_round_trip_full(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / 'we"ird\\name.obj').write_text("v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 3\n")
     c = load_config(None, [
         "scene.transform=[[1,0,0,0],[0,0,-1,0],[0,1,0,0],[0,0,0,1]]",
         "scene.lights=[{direction=[0,0,1], color=[0.1,0.2,0.3]}, {direction=[1,2,3]}]",
