@@ -140,20 +140,21 @@ def framed_camera(cfg: dict, mesh=None) -> dict | None:
 
 # --- what a frame shows ---------------------------------------------------------
 
-def why_little(mesh, model, view, proj, width: int, height: int) -> str:
-    """Why a frame of the mesh draws nothing or next to nothing, as one
-    phrase: no triangles, behind the near plane, beyond the far plane,
-    outside the view, every triangle in view culled, or the few pixels the
-    triangles in view span."""
+def why_little(mesh, model, view, proj, width: int, height: int) -> tuple[str, str]:
+    """Why a frame of the mesh draws nothing or next to nothing: (kind,
+    one phrase); kind is empty, nonfinite, behind (the near plane),
+    beyond (the far plane), outside (the view), culled (every triangle in
+    view faces away), eye-plane or small (the pixels the triangles in view
+    span)."""
     n = len(mesh.faces)
     if n == 0:
-        return "the mesh has no triangles"
+        return "empty", "the mesh has no triangles"
     mvp = np.asarray(proj, np.float64) @ np.asarray(view, np.float64) @ np.asarray(model, np.float64)
     with np.errstate(all="ignore"):
         clip = (mesh.positions @ mvp[:, :3].T + mvp[:, 3])[mesh.faces]      # (F, 3, 4)
         ok = np.isfinite(clip).all(axis=(1, 2))
         if not ok.any():
-            return f"all {n} triangles have non-finite coordinates"
+            return "nonfinite", f"all {n} triangles have non-finite coordinates"
         clip = clip[ok]
         out = {}
         for axis, sign in PLANES:        # all three vertices outside one plane
@@ -164,25 +165,25 @@ def why_little(mesh, model, view, proj, width: int, height: int) -> str:
         if not inview.any():
             m = len(clip)
             if behind.all():
-                return f"all {m} triangles are behind the near plane (or behind the eye)"
+                return "behind", f"all {m} triangles are behind the near plane (or behind the eye)"
             if beyond.all():
-                return f"all {m} triangles are beyond the far plane"
+                return "beyond", f"all {m} triangles are beyond the far plane"
             parts = [f"{int(k.sum())} {what}" for k, what in
                      ((behind, "behind the near plane"), (beyond, "beyond the far plane"),
                       (aside & ~behind & ~beyond, "beside the view")) if k.any()]
-            return f"every triangle is outside the view ({', '.join(parts)})"
+            return "outside", f"every triangle is outside the view ({', '.join(parts)})"
         seen = clip[inview]
         front = front_facing(seen)
         if not front.any():
-            return (f"every triangle in view faces away from the camera ({len(seen)} back-face "
+            return "culled", (f"every triangle in view faces away from the camera ({len(seen)} back-face "
                     f"culled: seen from inside, or wound clockwise)")
         v = seen[front].reshape(-1, 4)
         v = v[v[:, 3] > 0.0]
         if not len(v):
-            return "the triangles in view cross the eye plane"
+            return "eye-plane", "the triangles in view cross the eye plane"
         x = (v[:, 0] / v[:, 3] + 1.0) * 0.5 * width
         y = (1.0 - v[:, 1] / v[:, 3]) * 0.5 * height
         wx = float(np.clip(x, 0, width).max() - np.clip(x, 0, width).min())
         wy = float(np.clip(y, 0, height).max() - np.clip(y, 0, height).min())
-    return (f"the {int(front.sum())} front-facing triangles in view span only "
+    return "small", (f"the {int(front.sum())} front-facing triangles in view span only "
             f"{wx:.1f} x {wy:.1f} pixels")

@@ -1,1 +1,4 @@
 """Application glue: configuration, command line, run drivers, studies."""
+
+#: the one home of the version (pyproject.toml reads it from here)
+__version__ = "0.1.0"

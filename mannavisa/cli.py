@@ -10,39 +10,77 @@ from pathlib import Path
 
 from manna.channels import channel_names
 from network.host.transport import InprocTransport, MPITransport
+from visa import paramset
 
-from .config import dump_config, load_config
+from .config import dump_config, keys_markdown, keys_table, load_config
 from .errors import INPUT_ERRORS, ConfigError, UserError, describe_error, user_message
 from .launch import (STATUS_ENV, clean_partial, launch, record_done, record_error, record_pid,
                      set_orphan_cleanup, under_mpi)
 from .output import write_json, write_text
+from .provenance import version_line
 from .rundir import prepare_out
+from .stats import RENDER, RUN, complete, render_stats, summary
 from .studies.accuracy import run_study
-from .studies.bandwidth import bandwidth_study, knee, parse_sweep, summary
+from .studies.bandwidth import bandwidth_study, check_points, knee, parse_sweep, sweep_points
+from .studies.bandwidth import summary as sweep_summary
 from .studies.paper import format_table, paper_rows
-from .system.driver import render_frames, summarize
+from .system.driver import render
+from .system.frames import frame_warnings
 from .system.run import run
 
 
 def _common(p: argparse.ArgumentParser):
-    p.add_argument("config", help="TOML configuration file")
+    p.add_argument("config", nargs="?", default=None,
+                   help="TOML configuration file (default: every key at its default; see `mannavisa keys`)")
     p.add_argument("--out", required=True, help="output directory (created if missing)")
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="SECTION.KEY=VALUE",
-                   help="override a config key (repeatable)")
+                   help="override a config key (repeatable; `mannavisa keys` lists them)")
     p.add_argument("--frames", type=int, default=1, help="frames to render (default 1)")
     p.add_argument("--force", action="store_true", help="overwrite an existing run in --out")
 
 
+#: what `mannavisa run` offers that a rank started by mpiexec cannot use
+NOT_UNDER_MPI = {
+    "np": "the job's processes are mpiexec's -n",
+    "embedded": "the ranks mpiexec started share the roles",
+    "timeout": "the launcher's watchdog is not running; use your launcher's time limit",
+}
+
+
+def run_options(p: argparse.ArgumentParser, worker: bool = False):
+    """The options of a distributed run: `mannavisa run` and the worker
+    module (`python -m mannavisa.worker`), which lists the launcher's own
+    options only to say why they do not apply there."""
+    _common(p)
+    g = p.add_argument_group("ignored under mpiexec (each gets one warning line)") if worker else p
+    helps = ({k: f"ignored: {v}" for k, v in NOT_UNDER_MPI.items()} if worker else
+             {"np": "OS processes (default: channels + 1); under mpiexec: mpiexec's -n",
+              "embedded": "every role in this process (in-process transport)",
+              "timeout": "end the job after this many seconds"})
+    g.add_argument("--np", type=int, default=None, help=helps["np"])
+    g.add_argument("--embedded", action="store_true", help=helps["embedded"])
+    g.add_argument("--timeout", type=float, default=None, help=helps["timeout"])
+
+
 def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="mannavisa", description="MANNA + VISA emulator")
+    ap.add_argument("--version", action="version", version=version_line())
     sub = ap.add_subparsers(dest="cmd", required=True)
-    r = sub.add_parser("render", help="single-process pipeline: render frames of a config")
+    r = sub.add_parser("render", help="single-process pipeline: render frames of a config",
+                       description="Render frames in one process: scene -> MANNA geometry -> parameter "
+                                   "sets -> VISA -> DIR/frame0000.png, stats.json, config.toml.  Times "
+                                   "the VISA alone (see `run` for MANNA and the network).")
     _common(r)
-    r = sub.add_parser("run", help="distributed emulation: MANNA nodes + VISA renderers over the crossbar")
-    _common(r)
-    r.add_argument("--np", type=int, default=None, help="OS processes (default: channels + 1)")
-    r.add_argument("--embedded", action="store_true", help="every role in this process (in-process transport)")
-    r.add_argument("--timeout", type=float, default=None, help="end the job after this many seconds")
+    r = sub.add_parser("run", help="distributed emulation: MANNA nodes + VISA renderers over the crossbar",
+                       description="The distributed emulation in virtual time: MANNA nodes, the crossbar "
+                                   "network and 1-4 VISA, on N OS processes under the bundled mpiexec "
+                                   "(or under your own: mpiexec -n N python -m mannavisa.worker ...).")
+    run_options(r)
+    r = sub.add_parser("keys", help="every config key: type, default, range, meaning",
+                       description="List the config keys from the schema (docs/config.md is made "
+                                   "from the same schema).")
+    r.add_argument("section", nargs="?", default=None, help="only this section (e.g. camera, scene.material)")
+    r.add_argument("--markdown", action="store_true", help="as the Markdown table of docs/config.md")
     study = sub.add_parser("study", help="studies over many runs")
     ssub = study.add_subparsers(dest="study", required=True)
     r = ssub.add_parser("accuracy", help="shading methods: error against phong vs modeled cost; Figure 7")
@@ -53,78 +91,88 @@ def build_parser() -> argparse.ArgumentParser:
     _common(r)
     r.set_defaults(frames=2)   # frame 0 sends no RM: system.rm_every_frame needs 2
     r.add_argument("--sweep", action="append", default=[], required=True, metavar="SECTION.KEY=V1,V2,...",
-                   help="values of a config key (once or twice; the second gives one line per value)")
+                   help="values of a config key (once or twice; the second gives one line per value); "
+                        "every value is checked before any point runs")
     r.add_argument("--jobs", type=int, default=2, help="points run in parallel (default 2)")
     r = ssub.add_parser("paper", help="the paper's figures against the emulator's, measured now")
     r.add_argument("--json", action="store_true", help="print the rows as JSON")
     return ap
 
 
-def cmd_render(args) -> int:
-    cfg = load_config(args.config, args.overrides)
+def _load(args, notes: list | None = None):
+    """The command's config, with --frames checked."""
+    cfg = load_config(args.config, args.overrides, notes)
     if args.frames < 1:
         raise UserError(f"--frames: must be at least 1, got {args.frames}")
-    out = prepare_out(args.out, args.force)
-    images, per_frame, mesh = render_frames(cfg, args.frames, out, progress=sys.stderr.isatty())
-    tot = summarize(per_frame)
-    stats = {"config": args.config, "frames": args.frames, "mesh": mesh.name,
-             "per_frame": per_frame, "totals": tot}
+    return cfg
+
+
+def _say(kind: str, lines) -> None:
+    for line in lines:
+        print(f"mannavisa: {kind}: {line}", file=sys.stderr, flush=True)
+
+
+def _files(out) -> list[str]:
+    return sorted(p.name for p in Path(out).iterdir() if p.is_file() and p.suffix in (".png", ".json", ".toml"))
+
+
+def _write_outputs(out, stats: dict, cfg: dict) -> None:
+    """stats.json and config.toml, then the summary and the output path
+    (stdout), then one warning line per frame that drew (next to) nothing."""
     write_json(Path(out) / "stats.json", stats)
     write_text(Path(out) / "config.toml", dump_config(cfg))
-    print(f"{args.frames} frame(s): {tot.get('parameter_sets', 0)} parameter sets, "
-          f"{tot.get('pixels_written', 0)} pixels written -> {out}")
+    print(summary(stats, out, _files(out)), flush=True)
+    _say("warning", stats["warnings"])
+
+
+def cmd_render(args) -> int:
+    notes: list = []
+    cfg = _load(args, notes)
+    out = prepare_out(args.out, args.force)
+    _say("note", notes)
+    t0 = time.perf_counter()
+    drv, _, per_frame = render(cfg, args.frames, out, progress=sys.stderr.isatty())
+    wall = time.perf_counter() - t0
+    ext = max((st.get("ext_record_bytes", 0) for fr in per_frame for st in fr.values()), default=0)
+    base = render_stats(cfg, drv.scene.names, per_frame, drv.mesh,
+                        paramset.record_size(cfg["visa"]["paramset_layout"]) + ext)
+    stats = complete(base, RENDER, cfg, drv.mesh, drv.scene.names, args.config, args.overrides, notes,
+                     frame_warnings(drv.scene, base["per_frame"]), wall, 1)
+    _write_outputs(out, stats, cfg)
     return 0
 
 
-def _table(stats: dict, wall: float) -> str:
-    vt = sum(stats["virtual_time_s"])
-    u = stats["utilization"]
-    ranked = sorted(stats["links"], key=lambda l: -l["utilization"])
-    top = [l for l in ranked if l["utilization"] >= 0.9] or ranked[:3]   # every saturated link
-    rows = [
-        ("frames", f"{stats['frames']}"),
-        ("virtual time", f"{vt * 1e3:.3f} ms"),
-        ("wall time", f"{wall:.3f} s  (wall/virtual {wall / vt:.2f})" if vt > 0 else f"{wall:.3f} s"),
-        ("polygons/s", f"{stats['polygons_per_s'] / 1e3:.1f} K"),
-        ("parameter set", f"{stats['parameter_set_bytes']} bytes"),
-        ("bottleneck", stats["bottleneck"]),
-        ("utilisation", f"link {u['link']:.1%}  visa {u['visa']:.1%}  manna {u['manna']:.1%}"),
-        ("busiest links", ", ".join(f"{l['name']} {l['utilization']:.1%}" for l in top)),
-    ]
-    w = max(len(k) for k, _ in rows)
-    return "\n".join(f"  {k:<{w}}  {v}" for k, v in rows)
-
-
-def _run_and_write(cfg, args, tp) -> int:
+def _run_and_write(cfg, args, tp, notes=()) -> int:
     t0 = time.perf_counter()
-    stats, _ = run(cfg, tp, frames=args.frames, out_dir=args.out,
+    stats, r = run(cfg, tp, frames=args.frames, out_dir=args.out,
                    progress=tp.rank == 0 and sys.stderr.isatty())
     if tp.rank == 0:
-        wall = time.perf_counter() - t0
-        stats["wall_time_s"] = wall
-        stats["processes"] = tp.size
-        write_json(Path(args.out) / "stats.json", stats)
-        write_text(Path(args.out) / "config.toml", dump_config(cfg))
-        print(_table(stats, wall))
+        stats = complete(stats, RUN, cfg, r.mesh, r.names, args.config, args.overrides, notes,
+                         frame_warnings(r.scene, stats["per_frame"]), time.perf_counter() - t0, tp.size)
+        _write_outputs(args.out, stats, cfg)
     return 0
+
+
+def _no_lazy(cfg, args):
+    if cfg["visa"]["rm_lazy"]:
+        raise ConfigError(f"{args.config or '<defaults>'}: visa.rm_lazy: only `mannavisa render` computes "
+                          "lazy maps (a distributed run computes each map a frame ahead)")
 
 
 def cmd_run(args) -> int:
-    if args.frames < 1:
-        raise UserError(f"--frames: must be at least 1, got {args.frames}")
-    cfg = load_config(args.config, args.overrides)     # fail fast, before any process starts
-    if cfg["visa"]["rm_lazy"]:
-        raise ConfigError(f"{args.config}: visa.rm_lazy: only `mannavisa render` computes lazy "
-                          "maps (a distributed run computes each map a frame ahead)")
     if under_mpi():
         return cmd_run_worker(args)
+    notes: list = []
+    cfg = _load(args, notes)     # fail fast, before any process starts
+    _no_lazy(cfg, args)
     prepare_out(args.out, args.force)
     if args.embedded:
-        return _run_and_write(cfg, args, InprocTransport())
+        _say("note", notes)
+        return _run_and_write(cfg, args, InprocTransport(), notes)
     np_ = args.np if args.np is not None else int(cfg["system"]["channels"]) + 1
     if np_ < 1:
         raise UserError(f"--np: must be at least 1, got {np_}")
-    wargs = [args.config, "--out", args.out, "--frames", str(args.frames)]
+    wargs = ([] if args.config is None else [args.config]) + ["--out", args.out, "--frames", str(args.frames)]
     for o in args.overrides:
         wargs += ["--set", o]
     rc = 1
@@ -142,25 +190,77 @@ def _frame_files(cfg) -> list[str]:
     return channel_names(cfg) + extra
 
 
+def _ignored(args, size: int) -> list[str]:
+    """One line per launcher option a rank under mpiexec cannot use."""
+    out = []
+    if getattr(args, "np", None) is not None and args.np != size:
+        out.append(f"--np {args.np} is ignored: {NOT_UNDER_MPI['np']} ({size})")
+    if getattr(args, "embedded", False):
+        out.append(f"--embedded is ignored: {NOT_UNDER_MPI['embedded']}")
+    if getattr(args, "timeout", None) is not None:
+        out.append(f"--timeout is ignored: {NOT_UNDER_MPI['timeout']}")
+    return out
+
+
+def _agree(tp, err: str) -> str:
+    """Every rank's first error (rank order), known to every rank."""
+    got = tp.gather_bytes(err.encode(), root=0)
+    first = next((g.decode() for g in got if g), "") if tp.rank == 0 else None
+    return tp.bcast_bytes(first.encode() if first is not None else None, root=0).decode()
+
+
 def cmd_run_worker(args) -> int:
+    """A rank of a distributed run.  Started by `mannavisa run`, the
+    launcher has checked the input and prepared --out; started by the
+    user's own mpiexec, the ranks check it first, together: a bad config or
+    an earlier run in --out (without --force) ends every rank with status 2
+    and one line from rank 0, as `mannavisa run` does."""
     tp = MPITransport()
     record_pid(tp.rank)
+    launched = bool(os.environ.get(STATUS_ENV))
+    notes: list = []
+    if not launched:
+        err, cfg = "", None
+        try:
+            cfg = _load(args, notes)
+            _no_lazy(cfg, args)
+            if tp.rank == 0:
+                prepare_out(args.out, args.force)
+        except INPUT_ERRORS as e:
+            err = user_message(e)
+        err = _agree(tp, err)
+        if err:
+            if tp.rank == 0:
+                print(f"mannavisa: error: {err}", file=sys.stderr, flush=True)
+            return UserError.exit_code
+        if tp.rank == 0:
+            _say("warning", _ignored(args, tp.size))
+            _say("note", notes)
     try:
-        cfg = load_config(args.config, args.overrides)
+        if launched:
+            cfg = load_config(args.config, args.overrides, notes)
         set_orphan_cleanup(args.out, _frame_files(cfg))
         if tp.rank == 0:
             Path(args.out).mkdir(parents=True, exist_ok=True)
-        rc = _run_and_write(cfg, args, tp)
+            if launched:
+                _say("note", notes)
+        rc = _run_and_write(cfg, args, tp, notes)
         record_done(tp.rank)
         return rc
     except BaseException as e:   # one line naming the rank, then end the whole job
         what = describe_error(e)
         msg = f"rank {tp.rank}: {what}"
         record_error(tp.rank, msg)
-        if not os.environ.get(STATUS_ENV):
+        if not launched:
             print(f"mannavisa: error: {msg}", file=sys.stderr, flush=True)
         tp.abort(1)
         return 1
+
+
+def cmd_keys(args) -> int:
+    """mannavisa keys [SECTION]: the schema, key by key."""
+    print(keys_markdown(args.section) if args.markdown else keys_table(args.section))
+    return 0
 
 
 def cmd_study_accuracy(args) -> int:
@@ -188,16 +288,18 @@ def cmd_study_accuracy(args) -> int:
 def cmd_study_bandwidth(args) -> int:
     """mannavisa study bandwidth CONFIG --out DIR --sweep key=v1,v2,..."""
     keys = [parse_sweep(s)[0] for s in args.sweep]     # fail fast on a bad key
+    parsed = [parse_sweep(s) for s in args.sweep]
     load_config(args.config, args.overrides)            # ... or a bad base config
+    check_points(args.config, args.overrides, sweep_points(parsed))   # ... or a bad value
     out = prepare_out(args.out, args.force)
     rows = bandwidth_study(args.config, out, args.sweep, args.overrides, frames=args.frames,
                            jobs=args.jobs, progress=sys.stderr.isatty())
-    print(summary(keys, rows))
+    print(sweep_summary(keys, rows))
     for line in knee(rows, keys):
         print(line)
     failed = sum(1 for r in rows if r.get("error"))
     print(f"{len(rows)} point(s), {failed} failed -> {out}/results.csv, throughput.png")
-    return 0
+    return 1 if failed else 0       # a failed point keeps its row; the study did not all run
 
 
 def cmd_study_paper(args) -> int:
@@ -218,6 +320,10 @@ def main(argv=None) -> int:
             return cmd_render(args)
         if args.cmd == "run":
             return cmd_run(args)
+        if args.cmd == "keys":
+            return cmd_keys(args)
+        if args.cmd == "keys":
+            return cmd_keys(args)
         if args.cmd == "study" and args.study == "accuracy":
             return cmd_study_accuracy(args)
         if args.cmd == "study" and args.study == "bandwidth":

@@ -186,11 +186,11 @@ LIGHT_SCHEMA: dict[str, Key] = {
 SHADINGS = shading.NAMES
 
 SCHEMA: dict[str, Key] = {
-    "scene.mesh": Key("str", "sphere", _mesh_check, "built-in mesh or .obj/.ply path"),
+    "scene.mesh": Key("str", "sphere", _mesh_check, "built-in mesh or .obj/.ply path (a relative path: next to the config file, then in the current directory)"),
     "scene.hue": Key("float", 30.0, None, "object hue, degrees (mod 360)"),
     "scene.saturation": Key("float", 0.8, between(0, 1), "object colour saturation"),
     "scene.transform": Key("mat4", None, None, "model matrix, 4x4 row-major", optional=True),
-    "scene.spin_deg_per_frame": Key("float", 0.0, None, "rotation about y per frame, degrees"),
+    "scene.spin_deg_per_frame": Key("float", 0.0, None, "rotation per frame about camera.up through the origin, degrees"),
     "scene.polygon_pixels": Key("float", 15.0, gt(0), "mean on-screen polygon size, pixels: sizes the triangles of a built-in scene (ignored for a .obj/.ply mesh)"),
     "scene.material.ka": Key("float", 0.1, between(0, 1), "ambient coefficient"),
     "scene.material.kd": Key("float", 0.7, between(0, 1), "diffuse coefficient"),
@@ -291,9 +291,9 @@ def _check_channels(cfg: dict, explicit: set[str]):
     lo, hi = CHANNELS[out]
     n = sysc["channels"]
     if not lo <= n <= hi:
-        need = str(lo) if lo == hi else f"{lo}..{hi}"
+        need = (f"{lo} channel" + "s" * (lo != 1)) if lo == hi else f"{lo}..{hi} channels"
         return (("system.channels", "system.output"),
-                f"system.channels: output '{out}' needs {need} channels, got {n}")
+                f"system.channels: output '{out}' needs {need}, got {n}")
     return None
 
 
@@ -689,3 +689,73 @@ def schema_help() -> str:
         d = "(unset)" if key.default is None else _toml_value(key.default)
         lines.append(f"{path} = {d}  # {key.doc}" + (f" [{c}]" if c else ""))
     return "\n".join(lines)
+
+
+# --- the schema for people: `mannavisa keys`, docs/config.md --------------------
+
+KIND_NAMES = {"str": "string", "float": "float", "int": "integer", "bool": "boolean",
+              "vec3": "3 numbers", "mat4": "4x4 matrix", "tables": "array of tables"}
+
+
+def key_rows(section: str | None = None) -> list[tuple[str, str, str, str, str]]:
+    """(key, type, default, range, meaning) of every schema key (the
+    entries of an array of tables as KEY[].ITEM), optionally of one
+    section (a ConfigError naming it, with a suggestion, when there is no
+    such section)."""
+    if section is not None:
+        secs = sorted(_sections(SCHEMA))
+        if section not in secs and section not in SCHEMA:
+            raise ConfigError(f"keys: no section '{section}'" + _suggest(section, secs)
+                              + f" (sections: {', '.join(s for s in secs if '.' not in s)})")
+    rows = []
+    for path, key in SCHEMA.items():
+        if section is not None and not (path == section or path.startswith(section + ".")):
+            continue
+        items = [(path, key)] + [(f"{path}[].{k}", v) for k, v in (key.items or {}).items()]
+        for p, k in items:
+            if k.default_doc:
+                d = k.default_doc
+            elif k.default is REQUIRED:
+                d = "(required)"
+            elif k.default is None:
+                d = "(unset)"
+            else:
+                d = _toml_value(k.default)
+            rng = getattr(k.check, "text", "") if k.check else ""
+            rows.append((p, KIND_NAMES[k.kind] + (" or unset" if k.optional else ""), d, rng, k.doc))
+    order: dict[str, list] = {}          # by section, sections in order of first appearance
+    for r in rows:
+        order.setdefault(r[0].partition("[]")[0].rpartition(".")[0], []).append(r)
+    return [r for sec in order.values() for r in sec]
+
+
+def keys_table(section: str | None = None) -> str:
+    """`mannavisa keys`: per section, each key with its default, type and
+    range, and its meaning on the next line."""
+    out, cur = [], None
+    for p, kind, d, rng, doc in key_rows(section):
+        sec, _, leaf = p.partition("[]")[0].rpartition(".")
+        if sec != cur:
+            out += ([""] if out else []) + [f"[{sec}]"]
+            cur = sec
+        name = p[len(sec) + 1:]
+        out.append(f"  {name} = {d}    ({kind}{', ' + rng if rng else ''})")
+        out.append(f"      {doc}")
+    return "\n".join(out)
+
+
+def _md(text: str) -> str:
+    return text.replace("|", "\\|")
+
+
+def keys_markdown(section: str | None = None) -> str:
+    """The Markdown tables of docs/config.md (one per section)."""
+    out, cur = [], None
+    for p, kind, d, rng, doc in key_rows(section):
+        sec = p.partition("[]")[0].rpartition(".")[0]
+        if sec != cur:
+            out += ([""] if out else []) + [f"### [{sec}]", "", "| key | type | default | range | meaning |",
+                                             "|---|---|---|---|---|"]
+            cur = sec
+        out.append(f"| `{p}` | {kind} | `{_md(d)}` | {_md(rng)} | {_md(doc)} |")
+    return "\n".join(out)

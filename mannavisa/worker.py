@@ -1,15 +1,29 @@
-"""Entry point of each MPI rank: `python -m mannavisa.worker CONFIG ...`
-(started by `mannavisa run`, or by a user's own mpiexec/srun)."""
+"""One MPI rank of a distributed run: `python -m mannavisa.worker CONFIG
+--out DIR ...`, started N times by `mannavisa run` or by a user's own
+mpiexec/srun.  It takes what `mannavisa run` takes, checks it the same
+way (an earlier run in --out needs --force; exit 2 and one line), and
+says in one line why a launcher option does not apply."""
 from __future__ import annotations
 
+import argparse
 import sys
 
-from .cli import build_parser, cmd_run_worker
+from .cli import cmd_run_worker, run_options
+
+
+def build_parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(
+        prog="python -m mannavisa.worker",
+        description="One rank of a distributed MANNA + VISA run (the processes `mannavisa run` starts). "
+                    "Start a job with your own launcher: mpiexec -n N python -m mannavisa.worker CONFIG "
+                    "--out DIR.  Rank 0 checks --out as `mannavisa run` does, writes stats.json and "
+                    "config.toml and prints the summary.")
+    run_options(ap, worker=True)
+    return ap
 
 
 def main(argv=None) -> int:
-    ap = build_parser()
-    args = ap.parse_args(["run", *(sys.argv[1:] if argv is None else argv)])
+    args = build_parser().parse_args(sys.argv[1:] if argv is None else argv)
     return cmd_run_worker(args)
 
 

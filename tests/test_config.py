@@ -362,11 +362,12 @@ def test_channels_consistent(output, channels):
     assert c["system"]["channels"] == channels
 
 
-@pytest.mark.parametrize("output, channels, need", [("mono", 2, "1"), ("stereo", 1, "2"),
-                                                    ("stereo", 4, "2"), ("look-around", 1, "2..4")])
+@pytest.mark.parametrize("output, channels, need", [("mono", 2, "1 channel"), ("stereo", 1, "2 channels"),
+                                                    ("stereo", 4, "2 channels"),
+                                                    ("look-around", 1, "2..4 channels")])
 def test_channels_inconsistent(output, channels, need):
     msg = err(config_from_text, f'[system]\noutput = "{output}"\nchannels = {channels}\n', "f.toml")
-    assert msg == f"f.toml: system.channels: output '{output}' needs {need} channels, got {channels}"
+    assert msg == f"f.toml: system.channels: output '{output}' needs {need}, got {channels}"
 
 
 def test_channels_error_names_override():

@@ -76,6 +76,17 @@ def _obj_floats(path, tokens, line_of_row, ncol, what):
     return a
 
 
+#: what an index counts: (one, many)
+_COUNTED = {"vertex": ("vertex", "vertices"), "texture": ("texture coordinate", "texture coordinates"),
+            "normal": ("normal", "normals")}
+
+
+def _count(n: int, what: str) -> str:
+    """'1 vertex', '2 vertices', '0 normals'."""
+    one, many = _COUNTED.get(what, (what, what + "s"))
+    return f"{n} {one if n == 1 else many}"
+
+
 def _obj_resolve(path, idx, count_here, total, corner_line, what):
     """1-based / negative OBJ indices -> 0-based; errors name the line."""
     out = np.where(idx > 0, idx - 1, count_here + idx)
@@ -85,9 +96,9 @@ def _obj_resolve(path, idx, count_here, total, corner_line, what):
         if idx[k] == 0:
             msg = f"{what} index 0 in face (OBJ indices start at 1)"
         elif idx[k] < 0:
-            msg = f"{what} index {idx[k]} out of range ({count_here[k]} {what}s defined before it)"
+            msg = f"{what} index {idx[k]} out of range ({_count(int(count_here[k]), what)} defined before it)"
         else:
-            msg = f"{what} index {idx[k]} out of range ({total} {what}s in the file)"
+            msg = f"{what} index {idx[k]} out of range ({_count(int(total), what)} in the file)"
         raise MeshError(f"{path}:{corner_line[k]}: {msg}")
     return out
 

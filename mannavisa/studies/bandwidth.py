@@ -5,7 +5,8 @@ any config key, in a process pool (studies.pool), and writes
 ``DIR/results.csv`` and ``DIR/throughput.png`` (studies.charts).  A point
 that fails (any exception, e.g. a config error for that value) gets its
 message in the ``error`` column and a red cross on the chart; the other
-points still run."""
+points still run.  Every point's config is checked before any point runs
+(check_points): a bad value is a user error naming it."""
 from __future__ import annotations
 
 import csv
@@ -17,9 +18,10 @@ from network.host.transport import InprocTransport
 from visa import paramset
 
 from ..config import SCHEMA, load_config
-from ..errors import UserError, describe_error
+from ..errors import ConfigError, UserError, describe_error
+from ..provenance import CSV_COLUMNS, csv_fields
 from ..system.run import run
-from .charts import plot_sweep
+from .charts import fmt_value, knees, plot_sweep, topology_changes
 from .pool import run_points
 
 def _split_values(text: str) -> list[str]:
@@ -62,6 +64,27 @@ def parse_sweep(spec: str) -> tuple[str, list[str]]:
     return key, values
 
 
+def check_points(config, overrides, points: list[list[tuple[str, str]]]) -> None:
+    """Load every point's config (the schema, the cross-key checks, the
+    camera framing) before any point runs: a UserError naming the sweep
+    value (or the pair of values) that fails, and why."""
+    base = list(overrides)
+
+    def fail(what: str, point, e: ConfigError):
+        msg = str(e)
+        for k, v in point:                  # the message's own "--set K=V: " is the sweep's
+            msg = msg.removeprefix(f"--set {k}={v}: ")
+        raise UserError(f"{what}: {msg}") from None
+
+    for point in points:
+        try:
+            load_config(config, base + [f"{k}={v}" for k, v in point])
+        except ConfigError as e:
+            if len(point) == 1:
+                fail(f"--sweep {point[0][0]}=...: value {point[0][1]!r}", point, e)
+            fail("--sweep: point " + ", ".join(f"{k}={v}" for k, v in point), point, e)
+
+
 def _channels_stats(stats: dict) -> tuple[int, float]:
     """(channels, max over channels of pixels written) of a run's stats."""
     best = {}
@@ -76,11 +99,13 @@ def run_point(config: str | None, overrides: list[str], point: list[tuple[str, s
     """One sweep point: load the config with the point's values as --set
     overrides, run the emulation, return a result row (never raises)."""
     row: dict = {k: v for k, v in point}
+    cfg = None
     try:
         cfg = load_config(config, list(overrides) + [f"{k}={v}" for k, v in point])
         rs = paramset.record_size(cfg["visa"]["paramset_layout"])
         nch = int(cfg["system"]["channels"])
         row["parameter_set_bytes"] = rs
+        row["channels"] = nch
         row["link_bound_polygons_per_s"] = nch * float(cfg["system"]["link_bandwidth"]) / rs
         t0 = time.perf_counter()
         stats, _ = run(cfg, InprocTransport(), frames)
@@ -98,6 +123,8 @@ def run_point(config: str | None, overrides: list[str], point: list[tuple[str, s
             "fb_stall": max((v["fb_stall"] for v in stats["visa"]), default=0.0),
             "parameter_sets": int(stats["parameter_sets"]),
             "virtual_time_s": vt,
+            "frames_per_s": float(stats["frames"]) / vt if vt > 0 else 0.0,
+            "topology": stats["switches"]["topology"],
             "switches_simulated": int(stats["switches"]["simulated"]),
             "switches_total": int(stats["switches"]["total"]),
             "wall_s": time.perf_counter() - t0,
@@ -107,13 +134,15 @@ def run_point(config: str | None, overrides: list[str], point: list[tuple[str, s
         if isinstance(e, KeyboardInterrupt):
             raise
         row["error"] = " ".join(describe_error(e).split()) or type(e).__name__
+    row.update(csv_fields(cfg))
     return row
 
 
-RESULT_COLUMNS = ("polygons_per_s", "bottleneck", "utilization_link", "utilization_visa",
+RESULT_COLUMNS = ("polygons_per_s", "frames_per_s", "bottleneck", "utilization_link", "utilization_visa",
                   "utilization_manna", "utilization_frame_buffer", "fb_stall",
                   "parameter_set_bytes", "link_bound_polygons_per_s", "parameter_sets",
-                  "virtual_time_s", "switches_simulated", "switches_total", "wall_s", "error")
+                  "virtual_time_s", "channels", "switches_simulated", "switches_total", "topology",
+                  "wall_s", "error") + CSV_COLUMNS
 
 
 def csv_columns(keys: list[str]) -> list[str]:
@@ -161,7 +190,8 @@ def bandwidth_study(config, out, sweeps: list[str], overrides=(), frames: int = 
         raise UserError(f"--frames: must be at least 1, got {frames}")
     if jobs < 1:
         raise UserError(f"--jobs: must be at least 1, got {jobs}")
-    base = load_config(config, list(overrides))      # the base must load; points may fail
+    base = load_config(config, list(overrides))      # the base must load
+    check_points(config, overrides, points)           # ... and every point
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     config = None if config is None else str(config)
@@ -175,34 +205,35 @@ def bandwidth_study(config, out, sweeps: list[str], overrides=(), frames: int = 
 
 
 def knee(rows: list[dict], keys: list[str]) -> list[str]:
-    """Where the bottleneck leaves the link along the first key, one line
-    per value of the second key (if any)."""
+    """Every change of bottleneck between neighbouring points along the
+    first key (per value of the second key, if any), and every change of
+    the topology the runs built, one line each."""
     k1 = keys[0]
-    series: dict = {}
-    for r in rows:
-        series.setdefault(r.get(keys[1]) if len(keys) > 1 else None, []).append(r)
     out = []
-    for sk, rs in series.items():
-        ok = [r for r in rs if not r.get("error")]
-        for a, b in zip(ok, ok[1:]):
-            if a.get("bottleneck") == "link" and b.get("bottleneck") != "link":
-                where = "" if sk is None else f" ({keys[1]}={sk})"
-                out.append(f"knee{where}: the bottleneck leaves the link between {k1}={a[k1]} "
-                           f"({a['polygons_per_s'] / 1e3:.0f} K/s) and {k1}={b[k1]} "
-                           f"({b['polygons_per_s'] / 1e3:.0f} K/s, {b['bottleneck']}-bound)")
-                break
+
+    def where(sk):
+        return "" if sk is None else f" ({keys[1]}={fmt_value(keys[1], sk)})"
+    for sk, a, b in knees(rows, keys):
+        out.append(f"knee{where(sk)}: the bottleneck moves from {a['bottleneck']} to {b['bottleneck']} "
+                   f"between {k1}={fmt_value(k1, a[k1])} ({a['polygons_per_s'] / 1e3:.0f} K/s) and "
+                   f"{k1}={fmt_value(k1, b[k1])} ({b['polygons_per_s'] / 1e3:.0f} K/s)")
+    for sk, a, b in topology_changes(rows, keys):
+        out.append(f"network{where(sk)}: the runs switch from {a['topology']} to {b['topology']} "
+                   f"crossbars between {k1}={fmt_value(k1, a[k1])} and {k1}={fmt_value(k1, b[k1])}"
+                   + (" (system.topology = auto: one 16-port crossbar while MANNA nodes + VISA fit it)"
+                      if k1 != "system.topology" else ""))
     return out
 
 
 def summary(keys: list[str], rows: list[dict]) -> str:
-    head = list(keys) + ["polygons/s", "bottleneck", "link", "visa", "manna", "fb", "error"]
+    head = list(keys) + ["polygons/s", "frames/s", "bottleneck", "link", "visa", "manna", "fb", "error"]
     lines = []
     for r in rows:
         if r.get("error"):
-            lines.append([str(r.get(k, "")) for k in keys] + ["FAILED", "", "", "", "", "", r["error"]])
+            lines.append([str(r.get(k, "")) for k in keys] + ["FAILED", "", "", "", "", "", "", r["error"]])
         else:
             lines.append([str(r.get(k, "")) for k in keys] + [
-                f"{r['polygons_per_s'] / 1e3:.1f} K", r["bottleneck"],
+                f"{r['polygons_per_s'] / 1e3:.1f} K", f"{r['frames_per_s']:.1f}", r["bottleneck"],
                 f"{r['utilization_link']:.0%}", f"{r['utilization_visa']:.0%}",
                 f"{r['utilization_manna']:.0%}", f"{r['utilization_frame_buffer']:.0%}", ""])
     w = [max(len(h), *(len(line[i]) for line in lines)) if lines else len(h) for i, h in enumerate(head)]

@@ -4,6 +4,7 @@ envelope charts and the paper's Figure 7.  Each is written atomically."""
 from __future__ import annotations
 
 import math
+import textwrap
 from pathlib import Path
 
 try:
@@ -31,48 +32,95 @@ def _typed(text: str):
 
 # --- chart -------------------------------------------------------------------
 
-AXES = {   # key -> (axis label, scale factor for display)
-    "system.link_bandwidth": ("MANNA \u2192 VISA link bandwidth per direction (MB/s)", 1e-6),
-    "system.manna_nodes": ("MANNA nodes", 1.0),
-    "system.channels": ("VISA channels (each on its own link)", 1.0),
-    "scene.polygon_pixels": ("mean polygon size (pixels)", 1.0),
-    "visa.paramset_layout": ("parameter set size on the link (bytes)", 1.0),
-    "system.rm_every_frame": ("reflectance map recomputed every frame", 1.0),
-    "system.topology": ("crossbar topology", 1.0),
-    "system.batch_size": ("parameter sets per message", 1.0),
-    "system.link_latency": ("link latency per hop (\u00b5s)", 1e6),
-    "visa.t_fb_write": ("image-bus write displacement (ns)", 1e9),
-    "visa.t_pixel": ("pipeline clock per pixel (ns)", 1e9),
+AXES = {   # key -> (axis label, scale factor for display, unit of the scaled value)
+    "system.link_bandwidth": ("MANNA \u2192 VISA link bandwidth per direction", 1e-6, "MB/s"),
+    "system.manna_nodes": ("MANNA nodes", 1.0, ""),
+    "system.channels": ("VISA channels (each on its own link)", 1.0, ""),
+    "scene.polygon_pixels": ("mean polygon size", 1.0, "pixels"),
+    "visa.paramset_layout": ("parameter set size on the link", 1.0, "bytes"),
+    "system.rm_every_frame": ("reflectance map recomputed every frame", 1.0, ""),
+    "system.topology": ("crossbar topology", 1.0, ""),
+    "system.batch_size": ("parameter sets per message", 1.0, ""),
+    "system.batch_timeout": ("partial-batch timeout", 1e6, "\u00b5s"),
+    "system.link_latency": ("link latency per hop", 1e6, "\u00b5s"),
+    "visa.t_fb_write": ("image-bus write displacement", 1e9, "ns"),
+    "visa.t_pixel": ("pipeline clock per pixel", 1e9, "ns"),
+    "visa.t_triangle": ("parameter-set load per triangle", 1e9, "ns"),
+    "manna.clock_hz": ("MANNA CPU clock", 1e-6, "MHz"),
+    "camera.fov_y": ("vertical field of view", 1.0, "\u00b0"),
 }
 STYLE = {"link": ("o", "tab:blue"), "visa": ("s", "tab:green"), "manna": ("^", "tab:orange"),
-         "frame-buffer": ("D", "tab:purple")}
+         "frame-buffer": ("D", "tab:purple"), "none": ("X", "0.5")}
 
 
-def _describe_base(cfg: dict, config) -> str:
-    s, d = cfg["system"], cfg["display"]
+def axis_label(key: str) -> str:
+    label, _, unit = AXES.get(key, (key, 1.0, ""))
+    return f"{label} ({unit})" if unit else label
+
+
+def fmt_value(key: str, text: str) -> str:
+    """A swept value as a reader reads it: 50e6 -> '50 MB/s', 1e-6 -> '1 \u00b5s'."""
+    v = _typed(text)
+    label, scale, unit = AXES.get(key, (key, 1.0, ""))
+    if isinstance(v, bool) or not isinstance(v, (int, float)):
+        return str(v)
+    return f"{float(v) * scale:g}" + (f" {unit}" if unit else "")
+
+
+def _describe_base(cfg: dict, config, swept) -> str:
+    """The fixed part of the sweep's config, one line: what is swept is
+    left out (its base value does not hold for the points)."""
+    s, d, sc = cfg["system"], cfg["display"], cfg["scene"]
     name = Path(config).name if config else "defaults"
-    return (f"{name}: {s['manna_nodes']} MANNA nodes, {s['channels']} VISA ({s['output']}), "
-            f"{d['width']}\u00d7{d['height']}, {cfg['scene']['mesh']} "
-            f"{cfg['scene']['polygon_pixels']:g} px/polygon, {s['link_bandwidth'] / 1e6:g} MB/s")
+    mesh = Path(sc["mesh"]).name
+    parts = [
+        (("system.manna_nodes",), f"{s['manna_nodes']} MANNA nodes"),
+        (("system.channels", "system.output"), f"{s['channels']} VISA ({s['output']})"),
+        (("display.width", "display.height"), f"{d['width']}\u00d7{d['height']}"),
+        (("scene.mesh",), mesh),
+        (("scene.polygon_pixels", "scene.mesh"),
+         f"{sc['polygon_pixels']:g} px/polygon" if sc["mesh"] in ("sphere", "torus", "spheres") else ""),
+        (("system.link_bandwidth",), f"{s['link_bandwidth'] / 1e6:g} MB/s links"),
+        (("visa.shading",), cfg["visa"]["shading"]),
+    ]
+    kept = [t for keys, t in parts if t and not set(keys) & set(swept)]
+    return f"{name}: " + ", ".join(kept)
 
 
-def plot_sweep(path, keys: list[str], rows: list[dict], base: dict, config=None) -> None:
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-    from matplotlib.lines import Line2D
-    from matplotlib.ticker import FuncFormatter
-
-    k1 = keys[0]
-    label, scale = AXES.get(k1, (k1, 1.0))
-    vals1 = []
+def knees(rows: list[dict], keys: list[str]) -> list[tuple]:
+    """Every change of bottleneck between neighbouring points along the
+    first key, per value of the second: (series value, row a, row b)."""
+    series: dict = {}
     for r in rows:
-        if r[k1] not in vals1:
-            vals1.append(r[k1])
-    layout_x = k1 == "visa.paramset_layout"
-    typed = [_typed(v) for v in vals1]
-    numeric = (not layout_x and all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in typed))
-    if layout_x:
+        series.setdefault(r.get(keys[1]) if len(keys) > 1 else None, []).append(r)
+    out = []
+    for sk, rs in series.items():
+        ok = [r for r in rs if not r.get("error")]
+        for a, b in zip(ok, ok[1:]):
+            if a.get("bottleneck") != b.get("bottleneck"):
+                out.append((sk, a, b))
+    return out
+
+
+def topology_changes(rows: list[dict], keys: list[str]) -> list[tuple]:
+    """Neighbouring points along the first key whose run built another
+    topology (system.topology = auto: one crossbar while the MANNA nodes and
+    VISA fit its 16 ports, then clusters): (series value, row a, row b)."""
+    series: dict = {}
+    for r in rows:
+        series.setdefault(r.get(keys[1]) if len(keys) > 1 else None, []).append(r)
+    out = []
+    for sk, rs in series.items():
+        ok = [r for r in rs if not r.get("error") and r.get("topology")]
+        for a, b in zip(ok, ok[1:]):
+            if a["topology"] != b["topology"]:
+                out.append((sk, a, b))
+    return out
+
+
+def _x_positions(k1: str, vals1: list[str]):
+    """(x of each value, numeric axis, log axis, tick labels)."""
+    if k1 == "visa.paramset_layout":
         # x = bytes per parameter set (of the layout), names on the ticks
         xpos = {}
         for v in vals1:
@@ -86,128 +134,215 @@ def plot_sweep(path, keys: list[str], rows: list[dict], base: dict, config=None)
             if xpos[v] is None:
                 xpos[v] = fail_x
                 fail_x += 16.0
-        numeric = True
-        scale = 1.0
-    elif numeric:
+        ticks = {x: f"{x:g} B\n{v}" for v, x in xpos.items()}
+        return xpos, True, False, ticks
+    typed = [_typed(v) for v in vals1]
+    if all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in typed):
+        scale = AXES.get(k1, (k1, 1.0, ""))[1]
         xpos = {v: float(t) * scale for v, t in zip(vals1, typed)}
-    else:
-        xpos = {v: float(i) for i, v in enumerate(vals1)}
-    logx = numeric and (k1 == "system.link_bandwidth" or (
-        min(xpos.values()) > 0 and max(xpos.values()) / min(xpos.values()) >= 20))
+        lo, hi = min(xpos.values()), max(xpos.values())
+        logx = k1 == "system.link_bandwidth" or (lo > 0 and hi / lo >= 20)
+        return xpos, True, logx, {x: f"{x:g}" for x in xpos.values()}
+    xpos = {v: float(i) for i, v in enumerate(vals1)}
+    return xpos, False, False, {x: str(v) for v, x in xpos.items()}
 
-    series = {}
+
+def plot_sweep(path, keys: list[str], rows: list[dict], base: dict, config=None) -> None:
+    """The sweep's chart: polygons/s (top) and frames/s (bottom) against the
+    first key, one line per value of the second; markers name each point's
+    bottleneck; the paper's limits are drawn for the channels each point
+    has (y is the total over them); knees and topology changes marked."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from matplotlib.lines import Line2D
+    from matplotlib.ticker import FuncFormatter, LogLocator, NullFormatter
+
+    k1 = keys[0]
+    vals1 = []
     for r in rows:
-        sk = r[keys[1]] if len(keys) > 1 else None
-        series.setdefault(sk, []).append(r)
-
-    fig, ax = plt.subplots(figsize=(10, 6.4), dpi=110)
-    colours = plt.rcParams["axes.prop_cycle"].by_key()["color"]
-    ok_y = [r["polygons_per_s"] for r in rows if not r.get("error")]
-    ymin_data = min(ok_y) if ok_y else 1e5
-    fail_y = ymin_data * 0.6          # log y: failed points sit below the data
-    used_res = set()
-    any_fail = False
+        if r[k1] not in vals1:
+            vals1.append(r[k1])
+    xpos, numeric, logx, ticks = _x_positions(k1, vals1)
+    series: dict = {}
+    for r in rows:
+        series.setdefault(r[keys[1]] if len(keys) > 1 else None, []).append(r)
     nser = len(series)
+    ok_rows = [r for r in rows if not r.get("error")]
+    nch_all = sorted({int(r["channels"]) for r in ok_rows if r.get("channels")}) or [int(base["system"]["channels"])]
+
+    fig, (ax, axf) = plt.subplots(2, 1, figsize=(10, 8.6), dpi=110, sharex=True,
+                                  gridspec_kw={"height_ratios": [3, 1.25], "hspace": 0.08})
+    colours = plt.rcParams["axes.prop_cycle"].by_key()["color"]
+    ymin_data = min((r["polygons_per_s"] for r in ok_rows), default=1e5) or 1e5
+    fail_y = ymin_data * 0.6          # log y: failed points sit below the data
+    used_res, any_fail = set(), False
+    dxs = {}
     for si, (sk, rs0) in enumerate(series.items()):
         # categories: dodge the series sideways so equal values stay visible
         dx = (si - (nser - 1) / 2) * 0.06 if not numeric else 0.0
-        X = lambda r: xpos[r[k1]] + dx  # noqa: E731
+        dxs[sk] = dx
+        X = lambda r, dx=dx: xpos[r[k1]] + dx  # noqa: E731
         rs = sorted(rs0, key=X)
         col = "0.25" if sk is None else colours[(si + 4) % len(colours)]
         good = [r for r in rs if not r.get("error")]
+        lab = None if sk is None else fmt_value(keys[1], sk)
         if good:
             ax.plot([X(r) for r in good], [r["polygons_per_s"] for r in good], "-", color=col,
-                    lw=1.8, zorder=2, label=None if sk is None else str(sk))
-            lb = [(X(r), r["link_bound_polygons_per_s"]) for r in rs
-                  if r.get("link_bound_polygons_per_s")]
+                    lw=1.8, zorder=2, label=lab)
+            fps = [(X(r), r["frames_per_s"]) for r in good if r.get("frames_per_s")]
+            if fps:
+                axf.plot(*zip(*fps), "-", color=col, lw=1.5, zorder=2)
+            lb = [(X(r), r["link_bound_polygons_per_s"]) for r in rs if r.get("link_bound_polygons_per_s")]
             if lb and (si == 0 or len(keys) > 1):
                 ax.plot(*zip(*lb), ":", color=col if sk is not None else "tab:blue", lw=1.2, zorder=1)
         for r in good:
             m, c = STYLE.get(r["bottleneck"], ("o", "k"))
             used_res.add(r["bottleneck"])
-            ax.scatter([X(r)], [r["polygons_per_s"]], marker=m, s=70, color=c,
-                       edgecolor="k", linewidth=0.6, zorder=4)
+            for a, y in ((ax, r["polygons_per_s"]), (axf, r.get("frames_per_s"))):
+                if y:
+                    a.scatter([X(r)], [y], marker=m, s=70 if a is ax else 40, color=c,
+                              edgecolor="k", linewidth=0.6, zorder=4)
             if nser == 1:
                 ax.annotate(fmt_rate(float(f"{r['polygons_per_s']:.3g}")), (X(r), r["polygons_per_s"]),
                             textcoords="offset points", xytext=(0, -15), ha="center", fontsize=7.5,
                             color="0.2", zorder=5)
-        # the knee: where the bottleneck leaves the link
-        for a, b in (zip(good, good[1:]) if numeric and nser == 1 else ()):
-            if a["bottleneck"] == "link" and b["bottleneck"] != "link":
-                ax.axvspan(xpos[a[k1]], xpos[b[k1]], color=STYLE.get(b["bottleneck"], ("", "0.5"))[1],
-                           alpha=0.08, zorder=0)
-                ax.annotate(f"knee: bottleneck\nlink \u2192 {b['bottleneck']}",
-                            (math.sqrt(xpos[a[k1]] * xpos[b[k1]]) if logx else (xpos[a[k1]] + xpos[b[k1]]) / 2,
-                             b["polygons_per_s"]), textcoords="offset points", xytext=(0, 18), ha="center",
-                            fontsize=8, color="0.25")
-                break
+                if r.get("frames_per_s"):
+                    axf.annotate(f"{float(format(r['frames_per_s'], '.3g')):g}", (X(r), r["frames_per_s"]),
+                                 textcoords="offset points", xytext=(0, 7), ha="center", fontsize=7,
+                                 color="0.2", zorder=5)
         for r in rs:
             if r.get("error"):
                 any_fail = True
-                ax.scatter([X(r)], [fail_y], marker="x", s=90, color="red", zorder=5,
-                           linewidth=2.2)
+                ax.scatter([X(r)], [fail_y], marker="x", s=90, color="red", zorder=5, linewidth=2.2)
                 ax.annotate("failed", (X(r), fail_y), textcoords="offset points",
                             xytext=(0, 8), ha="center", color="red", fontsize=8)
 
-    # the paper's figures
+    def between(a, b, sk):
+        xa, xb = xpos[a[k1]] + dxs[sk], xpos[b[k1]] + dxs[sk]
+        return math.sqrt(xa * xb) if logx and xa > 0 and xb > 0 else (xa + xb) / 2, xa, xb
+
+    # knees: every change of bottleneck between neighbours, in each series
+    for sk, a, b in knees(rows, keys):
+        xm, xa, xb = between(a, b, sk)
+        if nser == 1:
+            ax.axvspan(xa, xb, color=STYLE.get(b["bottleneck"], ("", "0.5"))[1], alpha=0.08, zorder=0)
+        ax.annotate(f"knee: {a['bottleneck']} \u2192 {b['bottleneck']}",
+                    (xm, math.sqrt(a["polygons_per_s"] * b["polygons_per_s"])), textcoords="offset points",
+                    xytext=(0, 16), ha="center", fontsize=8, color="0.2", zorder=6,
+                    bbox=dict(boxstyle="round,pad=0.2", fc="white", ec="0.7", alpha=0.85))
+    # the automatic topology switch (system.topology = auto)
+    topo_marked = False
+    for sk, a, b in topology_changes(rows, keys):
+        xm = between(a, b, sk)[0]
+        for axx in (ax, axf):
+            axx.axvline(xm, color="tab:red", ls=(0, (4, 3)), lw=1.1, zorder=1)
+        if not topo_marked:
+            ax.annotate(f"network: {a['topology']} \u2192 {b['topology']}", (xm, 0.78),
+                        xycoords=("data", "axes fraction"), textcoords="offset points", xytext=(-3, 0),
+                        fontsize=8, color="tab:red", ha="right", va="center", rotation=90,
+                        bbox=dict(boxstyle="square,pad=0.1", fc="white", ec="none", alpha=0.8))
+        topo_marked = True
+
+    # the paper's figures, for the channels each point has (y: their total)
     refs = []
-    ax.axhline(PAPER_VISA_MAX, color="tab:green", ls="--", lw=1.2, zorder=1)
-    refs.append(Line2D([], [], color="tab:green", ls="--",
-                       label="paper: VISA maximum 2.4 M polygons/s (15-pixel polygons)"))
-    if k1 == "system.link_bandwidth":
-        ax.scatter([PAPER_LINK_BANDWIDTH * scale], [PAPER_POLYGONS_PER_S], marker="*", s=520,
-                   color="gold", edgecolor="k", linewidth=0.6, alpha=0.8, zorder=3)
-        refs.append(Line2D([], [], marker="*", color="gold", markeredgecolor="k", ls="", markersize=14,
-                           label="paper: 520 K polygons/s measured at 50 MB/s"))
+    if len(nch_all) == 1:
+        n = nch_all[0]
+        times = "" if n == 1 else f" \u00d7 {n} VISA = {fmt_rate(PAPER_VISA_MAX * n)}"
+        ax.axhline(PAPER_VISA_MAX * n, color="tab:green", ls="--", lw=1.2, zorder=1)
+        refs.append(Line2D([], [], color="tab:green", ls="--",
+                           label=f"paper: VISA maximum 2.4 M polygons/s per VISA{times} (15-pixel polygons)"))
     else:
-        ax.axhline(PAPER_POLYGONS_PER_S, color="goldenrod", ls="-.", lw=1.2, zorder=1)
+        drawn = set()
+        for sk, rs in series.items():
+            pts = tuple(sorted((xpos[r[k1]] + dxs[sk], int(r["channels"])) for r in rs
+                               if not r.get("error") and r.get("channels")))
+            if not pts or pts in drawn:
+                continue
+            drawn.add(pts)
+            ax.plot([x for x, _ in pts], [PAPER_VISA_MAX * n for _, n in pts], "--", color="tab:green",
+                    lw=1.2, zorder=1, drawstyle="steps-mid")
+            x_end, n_end = pts[-1]
+            ax.annotate(f"{fmt_rate(PAPER_VISA_MAX * n_end)} ({n_end} VISA)", (x_end, PAPER_VISA_MAX * n_end),
+                        textcoords="offset points", xytext=(-2, 3), ha="right", va="bottom", fontsize=7.5,
+                        color="tab:green")
+            if k1 == "system.link_bandwidth":    # the paper's 520 K per link, for this line's links
+                n50 = [n for x, n in pts if abs(x - PAPER_LINK_BANDWIDTH * AXES[k1][1]) < 1e-9]
+                if n50:
+                    ax.scatter([PAPER_LINK_BANDWIDTH * AXES[k1][1] + dxs[sk]], [PAPER_POLYGONS_PER_S * n50[0]],
+                               marker="*", s=380, color="gold", edgecolor="k", linewidth=0.6, alpha=0.7,
+                               zorder=3)
+        refs.append(Line2D([], [], color="tab:green", ls="--",
+                           label="paper: VISA maximum 2.4 M polygons/s \u00d7 the point's VISA count"))
+        if k1 == "system.link_bandwidth":
+            refs.append(Line2D([], [], marker="*", color="gold", markeredgecolor="k", ls="", markersize=14,
+                               label="paper: 520 K polygons/s per 50 MB/s link (one VISA) \u00d7 the links"))
+    n0 = nch_all[0] if len(nch_all) == 1 else None
+    per = "" if n0 == 1 else (f" \u00d7 {n0} links = {fmt_rate(PAPER_POLYGONS_PER_S * n0)}" if n0
+                             else " \u00d7 the point's links")
+    if k1 == "system.link_bandwidth" and n0:
+        ax.scatter([PAPER_LINK_BANDWIDTH * AXES[k1][1]], [PAPER_POLYGONS_PER_S * n0], marker="*", s=380,
+                   color="gold", edgecolor="k", linewidth=0.6, alpha=0.7, zorder=3)
+        refs.append(Line2D([], [], marker="*", color="gold", markeredgecolor="k", ls="", markersize=14,
+                           label=f"paper: 520 K polygons/s per 50 MB/s link (one VISA){per}"))
+    elif n0:
+        ax.axhline(PAPER_POLYGONS_PER_S * n0, color="goldenrod", ls="-.", lw=1.2, zorder=1)
         refs.append(Line2D([], [], color="goldenrod", ls="-.",
-                           label="paper: 520 K polygons/s (1 VISA at 50 MB/s)"))
+                           label=f"paper: 520 K polygons/s per 50 MB/s link (one VISA){per}"))
     rb = paramset.record_size(base["visa"]["paramset_layout"])
-    rbs = f"{rb} B" if not layout_x else "bytes of the layout"
+    rbs = f"{rb}-byte parameter set" if k1 != "visa.paramset_layout" else "the layout's parameter set"
     refs.append(Line2D([], [], color="tab:blue", ls=":",
-                       label=f"link bound: channels \u00d7 link bandwidth / parameter-set size ({rbs})"))
+                       label=f"link bound: channels \u00d7 link bandwidth / {rbs}"))
+    if topo_marked:
+        refs.append(Line2D([], [], color="tab:red", ls=(0, (4, 3)),
+                           label="network: topology auto leaves the one crossbar (nodes + VISA > 16 ports)"))
     res_handles = [Line2D([], [], marker=STYLE[k][0], color=STYLE[k][1], markeredgecolor="k", ls="",
-                          markersize=8, label=f"bottleneck: {k}") for k in RESOURCES if k in used_res]
+                          markersize=8, label=f"bottleneck: {k}") for k in STYLE if k in used_res]
     if any_fail:
         res_handles.append(Line2D([], [], marker="x", color="red", ls="", markersize=9,
                                   markeredgewidth=2, label="point failed (see results.csv)"))
 
     if logx:
         ax.set_xscale("log")
-    ax.set_yscale("log")       # the data and the 2.4 M line both stay readable
-    if numeric:
-        xs = sorted(set(xpos.values()))
-        ax.set_xticks(xs)
-        if layout_x:
-            names = {x: v for v, x in xpos.items()}
-            ax.set_xticklabels([f"{x:g} B\n{names[x]}" for x in xs])
-        else:
-            ax.set_xticklabels([f"{x:g}" for x in xs])
-        ax.minorticks_off() if logx else None
-    else:
-        ax.set_xticks(list(xpos.values()))
-        ax.set_xticklabels([str(v) for v in xpos])
-        ax.set_xlim(-0.5, len(xpos) - 0.5)
-    from matplotlib.ticker import LogLocator, NullFormatter
-    ax.yaxis.set_major_locator(LogLocator(base=10, subs=(1.0, 2.0, 5.0)))
-    ax.yaxis.set_minor_formatter(NullFormatter())
+    for a in (ax, axf):
+        a.set_yscale("log")    # the data and the limit lines both stay readable
+        a.yaxis.set_major_locator(LogLocator(base=10, subs=(1.0, 2.0, 5.0)))
+        a.yaxis.set_minor_formatter(NullFormatter())
+        a.grid(True, which="major", alpha=0.3)
+    ax.margins(y=0.07)
+    axf.margins(y=0.18)                     # room for the point labels
     ax.yaxis.set_major_formatter(FuncFormatter(fmt_rate))
-    ax.set_xlabel(label)
-    ax.set_ylabel("throughput, polygons/s (= parameter sets/s into VISA), log scale")
-    what = AXES.get(k1, (k1,))[0].split(" (")[0]
-    ax.set_title(f"MANNA + VISA throughput vs {what}\n{_describe_base(base, config)}", fontsize=11)
-    ax.grid(True, which="major", alpha=0.3)
-    leg1 = ax.legend(handles=res_handles + refs, loc="upper left", fontsize=8, framealpha=0.9)
-    if len(keys) > 1:
-        ax.add_artist(leg1)
-        ax.legend(loc="lower right", fontsize=8, title=keys[1], framealpha=0.9)
-    fig.tight_layout()
-    path = Path(path)
-    tmp = path.with_name("." + path.name + ".tmp.png")
-    fig.savefig(tmp)
+    axf.yaxis.set_major_formatter(FuncFormatter(lambda y, _p=None: f"{y:g}"))
+    xs = sorted(set(ticks))
+    axf.set_xticks(xs)
+    axf.set_xticklabels([ticks[x] for x in xs])
+    axf.minorticks_off() if logx else None
+    if not numeric:
+        axf.set_xlim(-0.5, len(xpos) - 0.5)
+    axf.set_xlabel(axis_label(k1))
+    chans = (f"total over the {nch_all[0]} VISA channels" if len(nch_all) == 1 and nch_all[0] > 1
+             else "total over each point's channels" if len(nch_all) > 1 else "one VISA")
+    ax.set_ylabel(f"polygons/s into VISA ({chans})")
+    axf.set_ylabel("frames/s")
+    ax.set_title(f"MANNA + VISA throughput vs {AXES.get(k1, (k1,))[0]}\n"
+                 + textwrap.fill(_describe_base(base, config, keys), 110), fontsize=10)
+    # legends below the plots, where they cover no point
+    handles = res_handles + refs
+    ser_handles, ser_labels = ax.get_legend_handles_labels()
+    h_in = fig.get_size_inches()[1]
+    row = 0.19 / h_in                       # one legend line at 7.5 pt, as a fraction of the figure
+    n_rows = (len(handles) + 1) // 2
+    ser_rows = 0 if not ser_handles else 2 + (len(ser_labels) - 1) // 6
+    bottom = 0.55 / h_in + row * (n_rows + ser_rows) + 0.02
+    fig.subplots_adjust(left=0.1, right=0.97, top=0.91, bottom=bottom)
+    fig.legend(handles=handles, loc="lower left", ncol=2, fontsize=7.5, frameon=False,
+               bbox_to_anchor=(0.01, 0.005), columnspacing=1.0, handletextpad=0.5)
+    if ser_handles:
+        fig.legend(ser_handles, ser_labels, loc="lower left", ncol=min(len(ser_labels), 6), fontsize=8,
+                   title=axis_label(keys[1]), title_fontsize=8, frameon=False,
+                   bbox_to_anchor=(0.03, 0.005 + row * n_rows))
+    atomic_write(Path(path), lambda f: fig.savefig(f, format="png"))
     plt.close(fig)
-    tmp.replace(path)
 
 
 # --- the accuracy study ------------------------------------------------------

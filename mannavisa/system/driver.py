@@ -101,13 +101,11 @@ class FrameDriver:
         return ChannelFrame(c.name, img, st, out, cov)
 
 
-def render_frames(cfg: dict, frames: int = 1, out_dir=None, progress=False):
-    """Render `frames` frames of every channel; returns (images, stats, mesh).
-
-    images: {channel: last image}; stats: per-frame list of per-channel dicts.
-    Files (when out_dir): frame%04d.png for one channel, else
-    frame%04d-<channel>.png.
-    """
+def render(cfg: dict, frames: int = 1, out_dir=None, progress=False):
+    """Render `frames` frames of every channel; returns (driver, images,
+    stats): images {channel: last image}, stats one {channel: stats} per
+    frame.  Files (when out_dir): frame%04d.png for one channel, else
+    frame%04d-<channel>.png."""
     drv = FrameDriver(cfg)
     per_frame = []
     images = {}
@@ -123,14 +121,10 @@ def render_frames(cfg: dict, frames: int = 1, out_dir=None, progress=False):
             if out_dir is not None:
                 write_png(Path(out_dir) / image_name(f, None if one else cf.name), cf.image)
         per_frame.append(fst)
+    return drv, images, per_frame
+
+
+def render_frames(cfg: dict, frames: int = 1, out_dir=None, progress=False):
+    """render(), as (images, stats, mesh)."""
+    drv, images, per_frame = render(cfg, frames, out_dir, progress)
     return images, per_frame, drv.mesh
-
-
-def summarize(per_frame: list[dict]) -> dict:
-    tot = {}
-    for fst in per_frame:
-        for st in fst.values():
-            for k, v in st.items():
-                if isinstance(v, (int, float)):
-                    tot[k] = tot.get(k, 0) + v
-    return tot

@@ -37,6 +37,7 @@ from visa.node import VisaNode
 
 from ..errors import ConfigError
 from ..output import write_png
+from ..stats import bottleneck
 from . import protocol as proto
 from .frames import RunScene, composite, composite_planes, image_name
 
@@ -513,11 +514,7 @@ class Run:
         u_visa = max((v["busy"] for v in visa), default=0.0)
         u_manna = max((m["busy"] for m in manna), default=0.0)
         cand = {"link": u_link, "visa": u_visa, "manna": u_manna}
-        bott = max(cand, key=lambda k: (cand[k], k == "link"))
-        if bott == "visa":
-            worst = max(visa, key=lambda v: v["busy"])
-            if worst["fb_stall"] > 0.5 * worst["busy"]:
-                bott = "frame-buffer"
+        bott = bottleneck(cand, visa, self.psets > 0)
         used = self.topo.used_switches([self.topo.route(f"manna{k}", f"visa{c}")
                                         for k in range(self.n_nodes) for c in range(len(self.chans))])
         return {
@@ -533,7 +530,7 @@ class Run:
             "manna": manna,
             "wire_bytes": int(self.wire_bytes),
             "switches": {"total": len(self.topo.switches),
-                         "simulated": len(used)},
+                         "simulated": len(used), "topology": self.topo.kind},
             "startup_rm_entries": int(self.startup_rm_entries),
             "rm_entries_computed": int(sum(fr["rm_entries"] for fr in self.per_frame)),
             "per_frame": self.per_frame,

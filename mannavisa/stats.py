@@ -1,0 +1,252 @@
+"""stats.json: one schema for ``mannavisa render`` and ``mannavisa run``.
+
+``render_stats`` makes the record of a single-process render (the VISA
+renderers alone, fed as fast as they take parameter sets), ``run`` (
+system.run.Run.stats) that of a distributed run (MANNA nodes, the crossbar
+and the VISA in virtual time); ``complete`` adds what every output holds
+(command, provenance, notes, warnings, totals, wall time); ``summary`` is
+the table both commands print.  ``TOP_KEYS``, ``CHANNEL_KEYS`` and
+``PROVENANCE_KEYS`` document every key (docs/outputs.md is generated
+from them; tests/test_docs.py holds the doc, the schema and what the
+commands write together).
+"""
+from __future__ import annotations
+
+from .provenance import provenance
+
+#: version of the stats.json layout
+SCHEMA_VERSION = 1
+
+RENDER, RUN = "render", "run"
+
+#: key -> (type, meaning); "render:" / "run:" say where the two differ
+TOP_KEYS: dict[str, tuple[str, str]] = {
+    "schema": ("integer", f"layout version of this file ({SCHEMA_VERSION})"),
+    "command": ("string", "`render` or `run`"),
+    "model": ("string", "what was timed: `visa` (render: the VISA renderers alone, fed as fast as they "
+                        "take parameter sets; no MANNA or network time) or `system` (run: MANNA nodes, "
+                        "crossbar network and VISA in virtual time)"),
+    "provenance": ("table", "where the output came from (below)"),
+    "notes": ("array of strings", "remarks on the config: the camera the fit chose, a key that does not apply"),
+    "warnings": ("array of strings", "frames that drew nothing or only a few pixels, and why "
+                                     "(also printed on stderr)"),
+    "frames": ("integer", "frames rendered"),
+    "channels": ("array of strings", "the VISA channels: `mono`; `left`, `right`; `ch0`..`ch3`"),
+    "mesh": ("table", "`name`, `triangles`, `vertices` of the scene's mesh"),
+    "virtual_time_s": ("array of floats", "modeled time of each frame, s (render: the slowest channel's "
+                                          "VISA time; run: the latest of MANNA, network and VISA)"),
+    "frames_per_s": ("float", "frames / total virtual time (0 when no time passed)"),
+    "polygons_per_s": ("float", "parameter sets into the VISAs / total virtual time, all channels together"),
+    "parameter_sets": ("integer", "parameter sets rendered, all frames and channels"),
+    "parameter_set_bytes": ("integer", "bytes per parameter set on the link, with any extension record"),
+    "pixels_written": ("integer", "pixels written into the frame buffers, all frames and channels"),
+    "bottleneck": ("string", "the busiest resource: `link`, `manna`, `visa`, `frame-buffer` (the VISA "
+                             "stalls on the banks more than half its busy time), or `none` (no work); "
+                             "render models only `visa` and `frame-buffer`"),
+    "utilization": ("table", "`link`, `visa`, `manna`: busy fraction of the busiest of each "
+                             "(render: `link` and `manna` are null)"),
+    "links": ("array of tables", "per directed crossbar link: `name`, `bytes`, `utilization` (render: empty)"),
+    "visa": ("array of tables", "per channel: `channel`, `busy` and `fb_stall` as fractions of the run's time"),
+    "manna": ("array of tables", "per MANNA node: `node`, `busy` fraction (render: empty)"),
+    "wire_bytes": ("integer or null", "bytes of the envelopes that carried the run between OS processes "
+                                      "(not modeled traffic; render: null)"),
+    "switches": ("table or null", "`topology` built (`single` or `clustered`; `auto` picks single while "
+                                  "nodes + VISA fit one 16-port crossbar), `total` crossbars, `simulated`: "
+                                  "those on a used route (render: null)"),
+    "startup_rm_entries": ("integer or null", "reflectance-map entries computed before the first frame "
+                                              "(run; render computes them inside frames: null)"),
+    "rm_entries_computed": ("integer", "reflectance-map entries computed during the frames"),
+    "per_frame": ("array of tables", "per frame: `frame`, `virtual_time_s`, `parameter_sets`, `rm_entries`, "
+                                     "`channels` (per channel name, the keys below)"),
+    "totals": ("table", "sum over frames and channels of every number in `per_frame[].channels`"),
+    "wall_time_s": ("float", "wall-clock time of the command's frames, s"),
+    "processes": ("integer", "OS processes of the run (render: 1)"),
+}
+
+PROVENANCE_KEYS: dict[str, tuple[str, str]] = {
+    "mannavisa": ("string", "the emulator's version (`mannavisa --version`)"),
+    "commit": ("string or null", "git commit of the code, when it runs from a git checkout"),
+    "modified": ("boolean or null", "the checkout's tracked files differ from that commit"),
+    "config_file": ("string or null", "the CONFIG argument"),
+    "overrides": ("array of strings", "the --set overrides, as given"),
+    "config": ("table", "the resolved config: every key, the framed camera included (config.toml holds "
+                        "the same as TOML)"),
+}
+
+#: per_frame[].channels.NAME: key -> (commands, meaning)
+CHANNEL_KEYS: dict[str, tuple[str, str]] = {
+    "triangles_in": ("render", "triangles of the mesh that entered MANNA's geometry"),
+    "nonfinite": ("render", "triangles dropped: a coordinate is not finite after transform"),
+    "culled": ("render", "triangles dropped by the back-face test"),
+    "outside": ("render", "triangles dropped: all three vertices outside one frustum plane"),
+    "clipped": ("render", "triangles cut by the frustum (their pieces go on)"),
+    "degenerate": ("render", "triangles of zero or negative area after snapping to 1/256 pixel"),
+    "empty": ("render", "triangles covering no pixel centre (not sent)"),
+    "saturated": ("render", "parameter-set fields clamped to their register width"),
+    "normal_rescaled": ("render", "parameter sets whose normal planes were scaled by a power of two "
+                                  "to fit their registers"),
+    "gouraud_flat": ("render", "gouraud: slivers shaded flat (their lightness planes overflow)"),
+    "subdiv_faces_in": ("render", "dirty-phong: faces before subdivision"),
+    "subdiv_faces_out": ("render", "dirty-phong: faces after subdivision"),
+    "subdiv_levels": ("render", "dirty-phong: subdivision levels used"),
+    "subdiv_new_vertices": ("render", "dirty-phong: vertices added"),
+    "subdiv_capped": ("render", "dirty-phong: 1 when the subdivision hit its level or face cap"),
+    "subdiv_extra_polygons": ("render", "dirty-phong: faces added by subdivision"),
+    "subdiv_extra_parameter_sets": ("render", "dirty-phong: parameter sets added by subdivision"),
+    "subdiv_extra_link_bytes": ("render", "dirty-phong: link bytes of those parameter sets"),
+    "ext_bytes": ("render", "fast-phong, polar-angle: bytes of the extension records"),
+    "ext_record_bytes": ("render", "fast-phong, polar-angle: bytes per extension record"),
+    "fast_phong_saturated": ("render", "fast-phong: Taylor coefficients clamped"),
+    "fast_phong_fallback": ("render", "fast-phong: triangles shaded by the fallback"),
+    "fast_phong_degenerate": ("render", "fast-phong: triangles with a degenerate coefficient fit"),
+    "polar_flat": ("render", "polar-angle: slivers shaded flat at their mean angles"),
+    "polar_pole_fixes": ("render", "polar-angle: vertices at a pole given the mean azimuth"),
+    "polar_wrapped": ("render", "polar-angle: triangles whose azimuths wrap round"),
+    "polar_zero_normals": ("render", "polar-angle: zero-length normals"),
+    "parameter_sets": ("both", "parameter sets the VISA rendered"),
+    "scanlines": ("both", "scanlines the scanline initializer produced"),
+    "pixels_generated": ("both", "pixels the pixel coordinate calculator produced"),
+    "pixels_written": ("both", "pixels that passed the Z-filter into the frame buffer"),
+    "pixels_hidden": ("both", "pixels the Z-filter rejected"),
+    "z_comparisons": ("both", "z comparisons made (frame counter equal to the pixel's FCM entry)"),
+    "z_comparisons_skipped": ("both", "z writes without a comparison (stale z, sec. 5)"),
+    "fb_stall_s": ("both", "time the pipeline waited for a frame-buffer bank, s"),
+    "fcm_init_entries": ("both", "frame counter memory entries re-initialised after the frame"),
+    "fcm_init_s": ("both", "time of that re-initialisation, s"),
+    "rm_entries_loaded": ("both", "reflectance-map entries loaded into the VISA"),
+    "rm_cells_addressed": ("both", "distinct reflectance-map cells the pixels addressed"),
+    "rm_entries_computed": ("render", "reflectance-map entries computed for the frame"),
+    "visa_time_s": ("render", "the VISA's time for the frame, s"),
+    "wall_s": ("render", "wall-clock time of the channel's frame, s"),
+    "end_s": ("run", "virtual time the VISA finished the frame, s"),
+    "busy_s": ("run", "virtual time the VISA was busy in the frame, s"),
+}
+
+
+def totals(per_frame: list[dict]) -> dict:
+    """Sum over frames and channels of every number of the channel stats."""
+    tot: dict = {}
+    for fr in per_frame:
+        for st in fr["channels"].values():
+            for k, v in st.items():
+                if isinstance(v, (int, float)) and not isinstance(v, bool):
+                    tot[k] = tot.get(k, 0) + v
+    return tot
+
+
+def bottleneck(cand: dict, visa: list[dict], work: bool) -> str:
+    """The busiest of the modeled resources (ties: link first); the VISA
+    counts as frame-buffer-bound when it stalls on the banks more than half
+    its busy time; `none` for a run with no work."""
+    if not work:
+        return "none"
+    have = {k: v for k, v in cand.items() if v is not None}
+    bott = max(have, key=lambda k: (have[k], k == "link"))
+    if bott == "visa":
+        worst = max(visa, key=lambda v: v["busy"])
+        if worst["fb_stall"] > 0.5 * worst["busy"]:
+            bott = "frame-buffer"
+    return bott
+
+
+def render_stats(cfg: dict, names: list[str], per_channel_frames: list[dict], mesh,
+                 record_bytes: int) -> dict:
+    """The stats of a single-process render: per_channel_frames is one
+    {channel: stats} per frame (system.driver)."""
+    per_frame, times = [], []
+    busy = {n: 0.0 for n in names}
+    stall = {n: 0.0 for n in names}
+    for f, fst in enumerate(per_channel_frames):
+        t = max((st["visa_time_s"] for st in fst.values()), default=0.0)
+        times.append(t)
+        for n, st in fst.items():
+            busy[n] += st["visa_time_s"]
+            stall[n] += st["fb_stall_s"]
+        per_frame.append({"frame": f, "virtual_time_s": t,
+                          "parameter_sets": int(sum(st["parameter_sets"] for st in fst.values())),
+                          "rm_entries": int(sum(st["rm_entries_computed"] for st in fst.values())),
+                          "channels": fst})
+    total = float(sum(times))
+    psets = int(sum(fr["parameter_sets"] for fr in per_frame))
+    visa = [{"channel": n, "busy": busy[n] / total if total else 0.0,
+             "fb_stall": stall[n] / total if total else 0.0} for n in names]
+    cand = {"link": None, "visa": max((v["busy"] for v in visa), default=0.0), "manna": None}
+    return {
+        "frames": len(per_frame),
+        "virtual_time_s": times,
+        "polygons_per_s": psets / total if total > 0 else 0.0,
+        "parameter_sets": psets,
+        "parameter_set_bytes": int(record_bytes),
+        "bottleneck": bottleneck(cand, visa, psets > 0),
+        "utilization": cand,
+        "links": [],
+        "visa": visa,
+        "manna": [],
+        "wire_bytes": None,
+        "switches": None,
+        "startup_rm_entries": None,
+        "rm_entries_computed": int(sum(fr["rm_entries"] for fr in per_frame)),
+        "per_frame": per_frame,
+    }
+
+
+def complete(stats: dict, command: str, cfg: dict, mesh, names: list[str], config_file=None,
+             overrides=(), notes=(), warnings=(), wall: float = 0.0, processes: int = 1) -> dict:
+    """stats.json: the command's stats with the keys every output has, in
+    the documented order (TOP_KEYS)."""
+    total = float(sum(stats["virtual_time_s"]))
+    tot = totals(stats["per_frame"])
+    extra = {
+        "schema": SCHEMA_VERSION,
+        "command": command,
+        "model": "visa" if command == RENDER else "system",
+        "provenance": provenance(cfg, config_file, overrides),
+        "notes": list(notes),
+        "warnings": list(warnings),
+        "channels": list(names),
+        "mesh": {"name": mesh.name, "triangles": int(len(mesh.faces)), "vertices": int(len(mesh.positions))},
+        "frames_per_s": stats["frames"] / total if total > 0 else 0.0,
+        "pixels_written": int(tot.get("pixels_written", 0)),
+        "totals": tot,
+        "wall_time_s": float(wall),
+        "processes": int(processes),
+    }
+    merged = {**stats, **extra}
+    return {k: merged[k] for k in TOP_KEYS}
+
+
+def _rate(x: float) -> str:
+    return f"{x / 1e6:.2f} M" if x >= 1e6 else f"{x / 1e3:.1f} K"
+
+
+def summary(stats: dict, out, files: list[str]) -> str:
+    """The table `render` and `run` print, then the output path."""
+    vt = sum(stats["virtual_time_s"])
+    wall = stats["wall_time_s"]
+    u = stats["utilization"]
+    render = stats["command"] == RENDER
+    alone = "  (the VISA alone: render times no MANNA or network)" if render else ""
+    rows = [
+        ("frames", f"{stats['frames']}" + (f" x {len(stats['channels'])} channels"
+                                           if len(stats["channels"]) > 1 else "")),
+        ("virtual time", f"{vt * 1e3:.3f} ms" + alone),
+        ("wall time", f"{wall:.3f} s  (wall/virtual {wall / vt:.2f})" if vt > 0 else f"{wall:.3f} s"),
+        ("frames/s", f"{stats['frames_per_s']:.1f}  (virtual)"),
+        ("polygons/s", _rate(stats["polygons_per_s"]) + ("  (all channels)" if len(stats["channels"]) > 1
+                                                         else "")),
+        ("parameter set", f"{stats['parameter_set_bytes']} bytes"),
+        ("pixels written", f"{stats['pixels_written']}"),
+        ("bottleneck", stats["bottleneck"] + ("  (no parameter set was rendered)"
+                                              if stats["bottleneck"] == "none" else "")),
+    ]
+    if not render:      # render: the slowest channel is busy all its frame by construction
+        rows.append(("utilisation", "  ".join(f"{k} {v:.1%}" for k, v in u.items() if v is not None)))
+    if stats["links"]:
+        ranked = sorted(stats["links"], key=lambda l: -l["utilization"])
+        top = [l for l in ranked if l["utilization"] >= 0.9] or ranked[:3]   # every saturated link
+        rows.append(("busiest links", ", ".join(f"{l['name']} {l['utilization']:.1%}" for l in top)))
+    w = max(len(k) for k, _ in rows)
+    lines = [f"  {k:<{w}}  {v}" for k, v in rows]
+    shown = files if len(files) <= 4 else files[:2] + ["...", files[-1]]
+    lines.append(f"-> {out}/  ({len(files)} files: {', '.join(shown)})")
+    return "\n".join(lines)
