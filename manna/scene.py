@@ -13,7 +13,7 @@ import numpy as np
 
 from .camera import fit_view, look_at, perspective, rotation_about
 from .clip import PLANES
-from .cull import front_facing
+from .cull import facing_det, front_facing
 from .mesh.load import load_mesh
 from .mesh.shapes import BUILTIN_SCENES, make_builtin, make_builtin_fixed
 
@@ -107,13 +107,13 @@ def scene_points(cfg: dict, mesh=None) -> np.ndarray:
         a = a / np.linalg.norm(a)
         h = p @ a
         rho = float(np.linalg.norm(p - h[:, None] * a, axis=1).max())
-    e1 = np.cross(a, [1.0, 0.0, 0.0] if abs(a[0]) < 0.9 else [0.0, 1.0, 0.0])
-    e1 /= np.linalg.norm(e1)
-    e2 = np.cross(a, e1)
-    t = 2.0 * np.pi * np.arange(SPIN_SIDES) / SPIN_SIDES
-    r = rho / math.cos(math.pi / SPIN_SIDES)      # the polygon holds the circle
-    ring = r * (np.cos(t)[:, None] * e1 + np.sin(t)[:, None] * e2)
-    return np.concatenate([ring + h.min() * a, ring + h.max() * a])
+        e1 = np.cross(a, [1.0, 0.0, 0.0] if abs(a[0]) < 0.9 else [0.0, 1.0, 0.0])
+        e1 /= np.linalg.norm(e1)
+        e2 = np.cross(a, e1)
+        t = 2.0 * np.pi * np.arange(SPIN_SIDES) / SPIN_SIDES
+        r = rho / math.cos(math.pi / SPIN_SIDES)      # the polygon holds the circle
+        ring = r * (np.cos(t)[:, None] * e1 + np.sin(t)[:, None] * e2)
+        return np.concatenate([ring + h.min() * a, ring + h.max() * a])
 
 
 def framed_camera(cfg: dict, mesh=None) -> dict | None:
@@ -175,8 +175,13 @@ def why_little(mesh, model, view, proj, width: int, height: int) -> tuple[str, s
         seen = clip[inview]
         front = front_facing(seen)
         if not front.any():
-            return "culled", (f"every triangle in view faces away from the camera ({len(seen)} back-face "
-                    f"culled: seen from inside, or wound clockwise)")
+            flat = int((facing_det(seen) == 0.0).sum())
+            if flat == len(seen):
+                return "culled", (f"all {flat} triangles in view have zero area on screen "
+                                  f"(edge-on or degenerate)")
+            return "culled", (f"every triangle in view faces away from the camera ({len(seen) - flat} "
+                              f"back-face culled: seen from inside, or wound clockwise"
+                              + (f"; {flat} of zero area" if flat else "") + ")")
         v = seen[front].reshape(-1, 4)
         v = v[v[:, 3] > 0.0]
         if not len(v):

@@ -20,12 +20,16 @@ from mannavisa.config import SHADINGS
 W, H = 64, 48
 TIMEOUT = 180          # s, per subprocess: never hang the suite
 BASE_TOML = f"[display]\nwidth = {W}\nheight = {H}\n"
+# c.toml: the camera as given (camera.fit = "off"): the awkward scenes below
+# are placed against the default eye at z = 3 (behind it, beside the view, ...)
+CAMERA_AS_GIVEN = '[camera]\nfit = "off"\n'
+
 
 
 @pytest.fixture
 def work(tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)
-    (tmp_path / "c.toml").write_text(BASE_TOML)
+    (tmp_path / "c.toml").write_text(BASE_TOML + CAMERA_AS_GIVEN)
     return tmp_path
 
 
@@ -170,6 +174,18 @@ RENDERABLE = {
 }
 
 
+#: what the one warning line of a scene that draws nothing says
+WHY_EMPTY = {
+    "empty.obj": "the mesh has no triangles",
+    "verts_only.obj": "the mesh has no triangles",
+    "empty.ply": "the mesh has no triangles",
+    "behind.obj": "behind the near plane (or behind the eye) (camera.near = 0.1)",
+    "aside.obj": "every triangle is outside the view",
+    "far.obj": "beyond the far plane (camera.far = 100)",
+    "zero_area_only.obj": "all 3 triangles in view have zero area on screen",
+}
+
+
 def check_rendered(outdir: Path, frames=1):
     stats = json.loads((outdir / "stats.json").read_text())
     assert stats["frames"] == frames and len(stats["per_frame"]) == frames
@@ -190,13 +206,18 @@ def test_awkward_scene_renders(work, capsys, name, shading):
     assert "Traceback" not in err
     stats = check_rendered(work / "o", 2)
     if name == "near.obj":
-        assert stats["per_frame"][0]["mono"]["clipped"] > 0
+        assert stats["per_frame"][0]["channels"]["mono"]["clipped"] > 0
         assert stats["totals"]["pixels_written"] > 0
     if name in ("empty.obj", "verts_only.obj", "empty.ply", "behind.obj", "aside.obj", "far.obj",
                 "zero_area_only.obj"):
         assert stats["totals"]["pixels_written"] == 0
         img = np.asarray(Image.open(work / "o" / "frame0001.png"))
         assert (img == 0).all()
+        # no work: no bottleneck, and one warning line saying why
+        assert stats["bottleneck"] == "none"
+        assert len(stats["warnings"]) == 1 and err.count("mannavisa: warning: ") == 1
+        assert WHY_EMPTY[name] in stats["warnings"][0], (stats["warnings"], err)
+        assert stats["warnings"][0].startswith("frames 0-1: nothing drawn: ")
 
 
 @pytest.mark.parametrize("shading", SHADINGS)
@@ -240,6 +261,6 @@ def test_huge_front_face_is_not_culled(work, capsys):
     assert rc == 0
     stats = check_rendered(work / "o", 2)
     assert not [w for w in caught if issubclass(w.category, RuntimeWarning)]
-    assert stats["per_frame"][0]["mono"]["pixels_written"] > 0
-    assert stats["per_frame"][1]["mono"]["culled"] == 0
-    assert stats["per_frame"][1]["mono"]["pixels_written"] > 0
+    assert stats["per_frame"][0]["channels"]["mono"]["pixels_written"] > 0
+    assert stats["per_frame"][1]["channels"]["mono"]["culled"] == 0
+    assert stats["per_frame"][1]["channels"]["mono"]["pixels_written"] > 0

@@ -129,10 +129,16 @@ def test_inprocess_api_twice_identical(runs, tmp_path, mode):
     a = _api(mode, tmp_path / "a")
     b = _api(mode, tmp_path / "b")
     assert_same(a, b, f"{mode}: run(cfg, InprocTransport()) twice")
-    # and the same as the CLI's --embedded run in another process
-    assert_same(a, runs.get(mode, "embedded"), f"{mode}: API vs mannavisa run --embedded")
-    # the Run object's last images are what was written
+    # and the same as the CLI's --embedded run in another process, once the
+    # API's stats get what the CLI adds to every stats.json (mannavisa.stats)
+    from mannavisa.stats import RUN, complete
+    from mannavisa.system.frames import frame_warnings
     r = a[2]
+    full = complete(a[0], RUN, r.cfg, r.mesh, r.names, U.config(mode), OVERRIDES,
+                    warnings=frame_warnings(r.scene, a[0]["per_frame"]))
+    assert_same((json.loads(json.dumps(full)), a[1], r), runs.get(mode, "embedded"),
+                f"{mode}: API vs mannavisa run --embedded")
+    # the Run object's last images are what was written
     for name, im in r.images.items():
         assert np.array_equal(im, a[1][f"frame{FRAMES - 1:04d}-{name}.png"])
 

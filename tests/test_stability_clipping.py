@@ -106,7 +106,7 @@ def test_near_plane_crossings():
 @pytest.mark.parametrize("scale", [1e-4, 1e6])
 def test_huge_and_tiny_coordinates(scale):
     base = ["display.width=128", "display.height=96", "visa.local_viewer=true"]
-    cfg1 = load_config(None, base)
+    cfg1 = load_config(None, base + ["camera.fit=off"])     # the default camera, scaled below
     cam = cfg1["camera"]
     cfgs = load_config(None, base + [f"camera.eye=[0, 0, {3 * scale}]", f"camera.near={0.1 * scale}",
                                      f"camera.far={100 * scale}"])

@@ -20,7 +20,7 @@ SIZES = (15, 60, 240, 960)      # mean on-screen polygon area, pixels
 
 @pytest.fixture(scope="module")
 def sweep():
-    cfg = load_config(None)
+    cfg = load_config(None, ["camera.fit=off"])      # the default camera at z = 3
     out = {}
     for pp in SIZES:
         c = A.polygon_size_cfg(cfg, pp, (320, 256))

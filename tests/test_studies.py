@@ -184,18 +184,51 @@ def test_bandwidth_sweep_monotone_and_outputs(tmp_path):
     assert BW.knee(rows, ["system.link_bandwidth"])
 
 
-def test_failed_point_does_not_stop_the_study(tmp_path):
+def test_bad_sweep_value_stops_before_any_point(tmp_path, monkeypatch):
+    """Every value is checked against the schema first: a bad one is a user
+    error naming it, and no point runs."""
+    ran = []
+    monkeypatch.setattr(BW, "run_points", lambda *a, **k: ran.append(1) or [])
+    for sweep, needle in (("system.manna_nodes=0,4,x", "value '0': system.manna_nodes: must be between 1"),
+                          ("system.manna_nodes=4,x", "value 'x': system.manna_nodes: expected an integer")):
+        with pytest.raises(UserError) as ei:
+            BW.bandwidth_study(MONO, tmp_path / "o", [sweep], SMALL, frames=1, jobs=1)
+        assert str(ei.value).startswith("--sweep system.manna_nodes=...: " + needle), str(ei.value)
+    # a pair of values that cannot go together is named as the pair
+    with pytest.raises(UserError) as ei:
+        BW.bandwidth_study(MONO, tmp_path / "o", ["system.output=mono,stereo", "system.channels=2"],
+                           SMALL, frames=1, jobs=1)
+    assert str(ei.value).startswith("--sweep: point system.output=mono, system.channels=2: system.channels:")
+    assert not ran and not (tmp_path / "o").exists()
+    # through the CLI: exit 2, one line naming the value
+    assert cli.main(["study", "bandwidth", MONO, "--out", str(tmp_path / "c"),
+                     "--sweep", "system.manna_nodes=0,4,x"]) == 2
+    assert not (tmp_path / "c").exists()
+
+
+def test_failed_point_does_not_stop_the_study(tmp_path, capsys):
+    """A point that fails while it runs (a malformed mesh: mono.toml gives
+    an eye, so the file is read only when the point runs) keeps its row;
+    the others run; the CLI exits 1."""
+    good = U.grid_obj(tmp_path / "good.obj", 4)
+    bad, line = U.bad_ply(tmp_path / "bad.ply")
+    sweep = f"scene.mesh={good},{bad}"
     # through the process pool, as the CLI runs it
-    rows = BW.bandwidth_study(MONO, tmp_path, ["system.manna_nodes=0,2,bogus"], SMALL, frames=1, jobs=2)
-    by = {r["system.manna_nodes"]: r for r in rows}
-    assert "must be between 1 and" in by["0"]["error"]
-    assert by["bogus"]["error"]
-    assert by["2"]["error"] == "" and by["2"]["polygons_per_s"] > 0
-    cols, data = _read_csv(tmp_path / "results.csv")
-    assert [d["system.manna_nodes"] for d in data] == ["0", "2", "bogus"]
-    assert data[0]["error"] and data[0]["polygons_per_s"] == ""
-    assert data[1]["error"] == "" and float(data[1]["polygons_per_s"]) > 0
-    _valid_png(tmp_path / "throughput.png")
+    rows = BW.bandwidth_study(MONO, tmp_path / "a", [sweep], SMALL, frames=1, jobs=2)
+    by = {Path(r["scene.mesh"]).name: r for r in rows}
+    assert by["bad.ply"]["error"] == line
+    assert by["good.obj"]["error"] == "" and by["good.obj"]["polygons_per_s"] > 0
+    cols, data = _read_csv(tmp_path / "a" / "results.csv")
+    assert [Path(d["scene.mesh"]).name for d in data] == ["good.obj", "bad.ply"]
+    assert data[1]["error"] == line and data[1]["polygons_per_s"] == ""
+    assert data[0]["error"] == "" and float(data[0]["polygons_per_s"]) > 0
+    _valid_png(tmp_path / "a" / "throughput.png")
+    capsys.readouterr()
+    rc = cli.main(["study", "bandwidth", MONO, "--out", str(tmp_path / "b"), "--sweep", sweep,
+                   "--set", SMALL[0], "--set", SMALL[1], "--frames", "1", "--jobs", "1"])
+    assert rc == 1
+    out = capsys.readouterr().out
+    assert "2 point(s), 1 failed" in out and line in out
 
 
 def test_bad_mesh_point_has_the_users_error_line(tmp_path):

@@ -50,6 +50,7 @@ from visa.renderer import VisaRenderer
 from visa.shading import METHODS
 
 from ..output import write_text
+from ..provenance import CSV_COLUMNS, csv_fields
 from ..system.driver import FrameDriver
 from . import metrics as mt
 from .charts import chart_envelope, chart_figure7, chart_pareto
@@ -345,8 +346,8 @@ def run_study(cfg: dict, out_dir, frames: int = 1, progress: bool = False, viewe
             front = pareto([r[key] for r in sel], err)
             for r, f in zip(sel, front):
                 r[col] = bool(f)
-    _write_csv(out / "results.csv", rows, COLUMNS)
-    _write_csv(out / "results-frames.csv", frame_rows, list(frame_rows[0]) if frame_rows else [])
+    _write_csv(out / "results.csv", rows, COLUMNS, cfg)
+    _write_csv(out / "results-frames.csv", frame_rows, list(frame_rows[0]) if frame_rows else [], cfg)
     chart_pareto(rows, out / "pareto.png", viewers)
     result = {"rows": rows}
     if figure7_size:
@@ -382,12 +383,16 @@ def _fmt(v):
     return v
 
 
-def _write_csv(path: Path, rows: list[dict], cols):
+def _write_csv(path: Path, rows: list[dict], cols, cfg: dict):
+    """rows as CSV, each with the provenance columns (version, commit, the
+    study's resolved config: a row's own columns say what it changed)."""
+    cols = list(cols) + list(CSV_COLUMNS)
+    prov = csv_fields(cfg)
     buf = io.StringIO()
-    w = csv.DictWriter(buf, fieldnames=list(cols), extrasaction="ignore", lineterminator="\n")
+    w = csv.DictWriter(buf, fieldnames=cols, extrasaction="ignore", lineterminator="\n")
     w.writeheader()
     for r in rows:
-        w.writerow({k: _fmt(r.get(k, "")) for k in cols})
+        w.writerow({k: _fmt({**r, **prov}.get(k, "")) for k in cols})
     write_text(path, buf.getvalue())
 
 
@@ -460,7 +465,7 @@ def figure7(cfg: dict, out_dir, size: int = 256, angles=FIGURE7_ANGLES, bar=None
     rows = [{k: v for k, v in r.items() if not k.endswith("_image") and not k.startswith("highlight")}
             for r in res]
     _write_csv(Path(out_dir) / f"{name}.csv", rows,
-               ("angle_deg", "distance", "fov_y", "psnr_db", "flip", "displacement_px"))
+               ("angle_deg", "distance", "fov_y", "psnr_db", "flip", "displacement_px"), cfg)
     return rows
 
 
@@ -563,7 +568,7 @@ def envelope_sweeps(cfg: dict, out_dir=None) -> list[dict]:
     if out_dir is not None:
         _write_csv(Path(out_dir) / "envelope.csv", rows,
                    ("sweep", "x", "method", "knob", "psnr_db", "displacement_px", "peak_deficit",
-                    "undersampled", "bound", "saturated"))
+                    "undersampled", "bound", "saturated"), cfg)
         chart_envelope(rows, Path(out_dir) / "envelope.png")
     return rows
 

@@ -138,11 +138,32 @@ def run_point(config: str | None, overrides: list[str], point: list[tuple[str, s
     return row
 
 
-RESULT_COLUMNS = ("polygons_per_s", "frames_per_s", "bottleneck", "utilization_link", "utilization_visa",
-                  "utilization_manna", "utilization_frame_buffer", "fb_stall",
-                  "parameter_set_bytes", "link_bound_polygons_per_s", "parameter_sets",
-                  "virtual_time_s", "channels", "switches_simulated", "switches_total", "topology",
-                  "wall_s", "error") + CSV_COLUMNS
+#: results.csv after the swept keys: column -> meaning (docs/outputs.md)
+RESULT_DOC = {
+    "polygons_per_s": "parameter sets into the VISAs per second of virtual time, all channels together",
+    "bottleneck": "the busiest resource: link, manna, visa, frame-buffer, or none (no work)",
+    "utilization_link": "busy fraction of the busiest link",
+    "utilization_visa": "busy fraction of the busiest VISA",
+    "utilization_manna": "busy fraction of the busiest MANNA node",
+    "utilization_frame_buffer": "image-bus occupancy of the busiest channel (one write per visa.t_fb_write)",
+    "fb_stall": "largest fraction of the run a VISA waited for a frame-buffer bank",
+    "parameter_set_bytes": "bytes of the layout's parameter set",
+    "link_bound_polygons_per_s": "channels x link bandwidth / parameter-set bytes: what the links can carry",
+    "parameter_sets": "parameter sets rendered, all frames and channels",
+    "virtual_time_s": "modeled time of all the frames, s",
+    "frames_per_s": "frames per second of virtual time",
+    "channels": "VISA channels of the point",
+    "topology": "crossbar topology the run built: single or clustered",
+    "switches_simulated": "crossbars on a route the run used",
+    "switches_total": "crossbars of the topology",
+    "wall_s": "wall-clock time of the point's run, s",
+    "mannavisa": "the emulator's version",
+    "commit": "git commit of the code (+modified when the checkout had changes); empty outside a git checkout",
+    "config": "the point's resolved config, one line of JSON",
+    "error": "why the point failed (empty when it ran)",
+}
+RESULT_COLUMNS = tuple(RESULT_DOC)
+assert RESULT_COLUMNS[-4:] == CSV_COLUMNS + ("error",)
 
 
 def csv_columns(keys: list[str]) -> list[str]:
