@@ -397,8 +397,13 @@ def _unknown(where: str, path: str) -> ConfigError:
     """Unknown key: suggest a real key of the same section (compared by
     the name inside the section), at top level a section, or nothing."""
     sec, _, leaf = path.rpartition(".")
-    if sec:
-        inside = {p[len(sec) + 1:]: p for p in list(SCHEMA) + sorted(_sections(SCHEMA))
+    secs = _sections(SCHEMA)
+    if sec and sec not in secs:          # a misspelt section: the key in the section meant
+        m = difflib.get_close_matches(sec, sorted(secs), n=1, cutoff=0.6)
+        fixed = f"{m[0]}.{leaf}" if m else ""
+        hint = f"; did you mean '{fixed}'?" if fixed in SCHEMA or fixed in secs else ""
+    elif sec:
+        inside = {p[len(sec) + 1:]: p for p in list(SCHEMA) + sorted(secs)
                   if p.startswith(sec + ".")}
         m = difflib.get_close_matches(leaf, list(inside), n=1, cutoff=0.6)
         hint = f"; did you mean '{inside[m[0]]}'?" if m else ""

@@ -175,6 +175,24 @@ def test_unknown_section_and_nested_key():
     assert "unknown key 'bogus'" in err(config_from_text, "bogus = 1\n", "f.toml")
 
 
+@pytest.mark.parametrize("key,hint", [
+    ("stereo.foo", None),                       # no key of [stereo] is like it: no suggestion
+    ("stereo.convergance", "stereo.convergence"),
+    ("camera.fovy", "camera.fov_y"),
+    ("scene.material.kss", "scene.material.ks"),
+    ("camra.eye", "camera.eye"),                # a misspelt section: the key meant
+    ("camra.foo", None),
+])
+def test_unknown_key_suggests_a_key_of_its_own_section(key, hint):
+    msg = err(load_config, None, [f"{key}=1"])
+    expect = f"--set {key}=1: unknown key '{key}'"
+    assert msg == (expect + (f"; did you mean '{hint}'?" if hint else ""))
+    sec, _, leaf = key.rpartition(".")
+    if sec != "camra":         # a file names the unknown section itself (test_unknown_section_and_nested_key)
+        text = err(config_from_text, f"[{sec}]\n{leaf} = 1\n", "f.toml")
+        assert text == f"f.toml: unknown key '{key}'" + (f"; did you mean '{hint}'?" if hint else "")
+
+
 def test_section_must_be_table():
     assert err(config_from_text, "camera = 3\n", "f.toml") == \
         "f.toml: camera: expected a table, got integer 3"

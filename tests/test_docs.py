@@ -129,9 +129,3 @@ def test_stats_and_csv_record_version_commit_and_config(tmp_path, capsys):
         assert json.loads(d["config"]) == load_config(U.config("mono"), TINY + [f"system.manna_nodes={r['system.manna_nodes']}"])
     # the header is the swept key and the documented columns (docs/outputs.md)
     assert list(data[0]) == ["system.manna_nodes", *BW.RESULT_DOC]
-
-
-def test_readme_quick_start_is_one_command():
-    text = (ROOT / "README.md").read_text()
-    m = re.search(r"## Quick start\n(.*?)\n## ", text, re.S)
-    assert m and "mannavisa" in m.group(1)

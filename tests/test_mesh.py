@@ -344,6 +344,18 @@ def test_obj_errors(tmp_path, text, line, frag):
     check_error(write(tmp_path, "bad.obj", text), frag, line=line)
 
 
+@pytest.mark.parametrize("text,frag", [
+    ("v 0 0 0\nv 1 0 0\nf 1 2 5\n", "vertex index 5 out of range (2 vertices in the file)"),
+    ("v 0 0 0\nf 1 -2 1\nv 1 0 0\nv 0 1 0\n", "vertex index -2 out of range (1 vertex defined before it)"),
+    ("v 0 0 0\nv 1 0 0\nv 0 1 0\nvn 0 0 1\nf 1//1 2//1 3//2\n", "normal index 2 out of range (1 normal in the file)"),
+    ("v 0 0 0\nv 1 0 0\nv 0 1 0\nvt 0 0\nvt 1 0\nf 1/3 2/1 3/1\n",
+     "texture index 3 out of range (2 texture coordinates in the file)"),
+])
+def test_obj_index_errors_count_in_words(tmp_path, text, frag):
+    """'2 vertices', '1 vertex', never '2 vertexs'."""
+    check_error(write(tmp_path, "bad.obj", text), frag)
+
+
 def test_obj_binary_garbage(tmp_path):
     p = tmp_path / "garbage.obj"
     p.write_bytes(bytes(range(256)) * 4)

@@ -279,3 +279,74 @@ def test_mono_bandwidth_knee_full_size(tmp_path):
     assert rows[2]["polygons_per_s"] == pytest.approx(PT.PAPER_POLYGONS_PER_S, rel=0.05)
     assert all(math.isfinite(r["polygons_per_s"]) for r in rows)
     assert np.all(np.diff([r["polygons_per_s"] for r in rows]) >= 0)
+
+
+# --- charts that tell the truth ----------------------------------------------------
+
+def _row(k1, v, pps, bott, topo="single", nch=1, **extra):
+    return {k1: v, "polygons_per_s": pps, "frames_per_s": pps / 5000, "bottleneck": bott,
+            "link_bound_polygons_per_s": nch * 50e6 / 96, "channels": nch, "topology": topo, "error": "",
+            **extra}
+
+
+def test_knees_and_topology_changes_for_any_key():
+    from mannavisa.studies import charts as CH
+    k = "system.manna_nodes"
+    rows = [_row(k, "4", 4e5, "manna"), _row(k, "8", 8e5, "manna"), _row(k, "14", 1e6, "link"),
+            _row(k, "16", 1e6, "link", "clustered")]
+    assert [(a[k], b[k]) for _, a, b in CH.knees(rows, [k])] == [("8", "14")]
+    assert [(a[k], b[k]) for _, a, b in CH.topology_changes(rows, [k])] == [("14", "16")]
+    lines = BW.knee(rows, [k])
+    assert lines[0].startswith("knee: the bottleneck moves from manna to link between system.manna_nodes=8")
+    assert lines[1].startswith("network: the runs switch from single to clustered crossbars between "
+                               "system.manna_nodes=14 and system.manna_nodes=16")
+
+
+def test_readable_values_and_a_subtitle_without_the_swept_key():
+    from mannavisa.studies import charts as CH
+    assert CH.fmt_value("system.link_bandwidth", "50e6") == "50 MB/s"
+    assert CH.fmt_value("system.link_latency", "1e-6") == "1 \u00b5s"
+    assert CH.fmt_value("visa.t_fb_write", "25e-9") == "25 ns"
+    assert CH.fmt_value("system.output", "stereo") == "stereo"
+    base = load_config(MONO)
+    sub = CH._describe_base(base, MONO, ["system.manna_nodes"])
+    assert "MANNA nodes" not in sub and "50 MB/s" in sub
+    sub = CH._describe_base(base, MONO, ["system.link_bandwidth"])
+    assert "8 MANNA nodes" in sub and "MB/s" not in sub
+
+
+def test_limits_are_drawn_per_channel_count(tmp_path, monkeypatch):
+    """The VISA maximum and the paper's 520 K mark scale with the channels
+    of the points (y is their total), for one count and for several."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from mannavisa.studies import charts as CH
+    k = "system.link_bandwidth"
+    seen = {}
+    real_close = plt.close
+
+    def keep(fig):              # read the figure's artists before it is closed
+        ax = fig.axes[0]
+        seen["hlines"] = sorted({round(l.get_ydata()[0]) for l in ax.get_lines()
+                                 if len(set(l.get_ydata())) == 1 and l.get_linestyle() in ("--", "-.")})
+        seen["stars"] = sorted(round(float(y)) for c in ax.collections for y in c.get_offsets()[:, 1]
+                               if c.get_sizes()[0] > 300)
+        seen["steps"] = [list(l.get_ydata()) for l in ax.get_lines() if l.get_drawstyle() == "steps-mid"]
+        seen["legend"] = [t.get_text() for leg in fig.legends for t in leg.get_texts()]
+        real_close(fig)
+    monkeypatch.setattr(plt, "close", keep)
+    stereo = load_config(U.config("stereo"))
+    rows = [_row(k, v, p, "link", nch=2) for v, p in (("25e6", 5e5), ("50e6", 1e6), ("100e6", 1.5e6))]
+    CH.plot_sweep(tmp_path / "a.png", [k], rows, stereo, U.config("stereo"))
+    assert seen["hlines"] == [round(2 * 2.4e6)] and seen["stars"] == [round(2 * 520e3)]
+    assert any("\u00d7 2 VISA = 4.8 M" in t for t in seen["legend"])
+    assert any("\u00d7 2 links = 1.04 M" in t for t in seen["legend"])
+    # two series of different channel counts: a limit line and a mark each
+    rows = [_row(k, v, p * n, "link", nch=n, **{"system.output": o})
+            for o, n in (("mono", 1), ("stereo", 2)) for v, p in (("25e6", 2.5e5), ("50e6", 5e5))]
+    CH.plot_sweep(tmp_path / "b.png", [k, "system.output"], rows, stereo, U.config("stereo"))
+    assert sorted(s[0] for s in seen["steps"]) == [2.4e6, 4.8e6]
+    assert seen["stars"] == [round(520e3), round(1040e3)]
+    assert "mono" in seen["legend"] and "stereo" in seen["legend"]
+    _valid_png(tmp_path / "b.png")

@@ -48,7 +48,8 @@ PAPER_CLUSTERS, PAPER_CROSSBARS = 10, 16     # the 160-node MANNA
 # =============================================================================
 
 def _cfg(config: str | None, sets: list[str]) -> dict:
-    return load_config(config, sets)
+    # the paper's workloads are laid out for the camera as given (camera.fit)
+    return load_config(config, ["camera.fit=off", *sets])
 
 
 def _configs_dir() -> Path:
