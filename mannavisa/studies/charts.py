@@ -87,35 +87,34 @@ def _describe_base(cfg: dict, config, swept) -> str:
     return f"{name}: " + ", ".join(kept)
 
 
-def knees(rows: list[dict], keys: list[str]) -> list[tuple]:
-    """Every change of bottleneck between neighbouring points along the
-    first key, per value of the second: (series value, row a, row b)."""
-    series: dict = {}
+def series_of(rows: list[dict], keys: list[str]) -> dict:
+    """{value of the second key (None for one key): its rows, in order}."""
+    out: dict = {}
     for r in rows:
-        series.setdefault(r.get(keys[1]) if len(keys) > 1 else None, []).append(r)
-    out = []
-    for sk, rs in series.items():
-        ok = [r for r in rs if not r.get("error")]
-        for a, b in zip(ok, ok[1:]):
-            if a.get("bottleneck") != b.get("bottleneck"):
-                out.append((sk, a, b))
+        out.setdefault(r.get(keys[1]) if len(keys) > 1 else None, []).append(r)
     return out
+
+
+def changes(rows: list[dict], keys: list[str], field: str) -> list[tuple]:
+    """Neighbouring points along the first key (failed points left out)
+    whose `field` differs, per value of the second: (series value, a, b)."""
+    out = []
+    for sk, rs in series_of(rows, keys).items():
+        ok = [r for r in rs if not r.get("error") and r.get(field)]
+        out += [(sk, a, b) for a, b in zip(ok, ok[1:]) if a[field] != b[field]]
+    return out
+
+
+def knees(rows: list[dict], keys: list[str]) -> list[tuple]:
+    """Every change of bottleneck between neighbouring points."""
+    return changes(rows, keys, "bottleneck")
 
 
 def topology_changes(rows: list[dict], keys: list[str]) -> list[tuple]:
-    """Neighbouring points along the first key whose run built another
-    topology (system.topology = auto: one crossbar while the MANNA nodes and
-    VISA fit its 16 ports, then clusters): (series value, row a, row b)."""
-    series: dict = {}
-    for r in rows:
-        series.setdefault(r.get(keys[1]) if len(keys) > 1 else None, []).append(r)
-    out = []
-    for sk, rs in series.items():
-        ok = [r for r in rs if not r.get("error") and r.get("topology")]
-        for a, b in zip(ok, ok[1:]):
-            if a["topology"] != b["topology"]:
-                out.append((sk, a, b))
-    return out
+    """Neighbouring points whose run built another topology
+    (system.topology = auto: one crossbar while the MANNA nodes and VISA fit
+    its 16 ports, then clusters)."""
+    return changes(rows, keys, "topology")
 
 
 def _x_positions(k1: str, vals1: list[str]):
@@ -164,9 +163,7 @@ def plot_sweep(path, keys: list[str], rows: list[dict], base: dict, config=None)
         if r[k1] not in vals1:
             vals1.append(r[k1])
     xpos, numeric, logx, ticks = _x_positions(k1, vals1)
-    series: dict = {}
-    for r in rows:
-        series.setdefault(r[keys[1]] if len(keys) > 1 else None, []).append(r)
+    series = series_of(rows, keys)
     nser = len(series)
     ok_rows = [r for r in rows if not r.get("error")]
     nch_all = sorted({int(r["channels"]) for r in ok_rows if r.get("channels")}) or [int(base["system"]["channels"])]
