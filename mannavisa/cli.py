@@ -11,6 +11,7 @@ from pathlib import Path
 from manna.channels import channel_names
 from network.host.transport import InprocTransport, MPITransport
 from visa import paramset
+from visa.fast import kernel as visa_kernel
 
 from .config import dump_config, keys_markdown, keys_table, load_config
 from .errors import INPUT_ERRORS, ConfigError, UserError, describe_error, user_message
@@ -107,6 +108,19 @@ def _load(args, notes: list | None = None):
     return cfg
 
 
+def _first_compile_note() -> None:
+    """At a terminal, say why the first run of a checkout is slow: numba
+    compiles the kernels once (cache=True) into __pycache__ (or
+    NUMBA_CACHE_DIR); later runs load them."""
+    if not sys.stderr.isatty():
+        return
+    d = os.environ.get("NUMBA_CACHE_DIR")
+    where = Path(d) if d else Path(visa_kernel.__file__).parent / "__pycache__"
+    if not (where.is_dir() and any(where.rglob("kernel.render_batch-*.nbi"))):
+        _say("note", ["first run here: numba compiles the kernels once (a minute or two); "
+                      "later runs start in seconds"])
+
+
 def _say(kind: str, lines) -> None:
     for line in lines:
         print(f"mannavisa: {kind}: {line}", file=sys.stderr, flush=True)
@@ -130,6 +144,7 @@ def cmd_render(args) -> int:
     cfg = _load(args, notes)
     out = prepare_out(args.out, args.force)
     _say("note", notes)
+    _first_compile_note()
     t0 = time.perf_counter()
     drv, _, per_frame = render(cfg, args.frames, out, progress=sys.stderr.isatty())
     wall = time.perf_counter() - t0
@@ -166,6 +181,7 @@ def cmd_run(args) -> int:
     cfg = _load(args, notes)     # fail fast, before any process starts
     _no_lazy(cfg, args)
     prepare_out(args.out, args.force)
+    _first_compile_note()
     if args.embedded:
         _say("note", notes)
         return _run_and_write(cfg, args, InprocTransport(), notes)
