@@ -117,8 +117,8 @@ def _first_compile_note() -> None:
     d = os.environ.get("NUMBA_CACHE_DIR")
     where = Path(d) if d else Path(visa_kernel.__file__).parent / "__pycache__"
     if not (where.is_dir() and any(where.rglob("kernel.render_batch-*.nbi"))):
-        _say("note", ["first run here: numba compiles the kernels once (a minute or two); "
-                      "later runs start in seconds"])
+        _say("note", ["first run here: numba compiles the kernels once (a minute or two, longer on a "
+                      "busy machine); later runs start in seconds"])
 
 
 def _say(kind: str, lines) -> None:
