@@ -78,7 +78,8 @@ def shading_modes() -> list[str]:
 def probe(mode: str) -> str | None:
     """None if the mode renders a small scene, else why not.  Also the
     warm-up: compiles (or loads from the numba cache) the kernels."""
-    cfg = mconfig.config_from_dict({"visa": {"shading": mode}, "display": {"width": 96, "height": 80}})
+    cfg = mconfig.config_from_dict({"visa": {"shading": mode}, "display": {"width": 96, "height": 80},
+                                    "camera": {"fit": "off"}})
     try:
         render_frames(cfg, frames=1)
     except Exception as e:  # NotImplementedError or a failure: skip the mode
@@ -95,8 +96,8 @@ def scene_cfg(mesh: str, extra: dict, mode: str, size) -> dict:
         scene["mesh"] = str(path)
         scene["transform"] = glref.unit_transform(load_mesh(path).positions)
     d = {"scene": scene, "visa": {"shading": mode}, "display": {"width": size[0], "height": size[1]}}
-    if "transform" in scene:
-        d["camera"] = dict(FILE_CAMERA)
+    # the default camera as given (camera.fit = "off"), as the rows so far were measured
+    d["camera"] = dict(FILE_CAMERA) if "transform" in scene else {"fit": "off"}
     return mconfig.config_from_dict(d, source=f"<bench {mesh} {mode}>")
 
 
