@@ -73,20 +73,25 @@ def _distinct_per_block(faces: np.ndarray, nb: int, n_vertices: int) -> np.ndarr
     return np.bincount(key // max(n_vertices, 1), minlength=nb).astype(np.float64)
 
 
+def node_share(mesh, faces: np.ndarray) -> tuple:
+    """A node's own share of the mesh, as a mesh of just the vertices it
+    uses (its local memory holds no more than that), and the distinct
+    vertices per block of BLOCK faces (the transform work)."""
+    f = mesh.faces[faces]
+    uniq, inv = np.unique(f, return_inverse=True)
+    local = Mesh(mesh.positions[uniq], mesh.normals[uniq], inv.reshape(f.shape).astype(np.int32), mesh.name)
+    nb = -(-len(faces) // BLOCK)
+    return local, _distinct_per_block(inv.reshape(f.shape), nb, len(uniq))
+
+
 class MannaNode:
-    def __init__(self, node_id: int, faces: np.ndarray, mesh, cfg: dict):
+    """share: node_share(mesh, faces), if already computed."""
+
+    def __init__(self, node_id: int, faces: np.ndarray, mesh, cfg: dict, share=None):
         self.id = node_id
         self.n_faces = len(faces)
         self.cfg = cfg
-        # the node's own share, as a mesh of just the vertices it uses
-        # (its local memory holds no more than that)
-        f = mesh.faces[faces]
-        uniq, inv = np.unique(f, return_inverse=True)
-        self.mesh = Mesh(mesh.positions[uniq], mesh.normals[uniq],
-                         inv.reshape(f.shape).astype(np.int32), mesh.name)
-        # distinct vertices per block of BLOCK faces (the transform work)
-        nb = -(-self.n_faces // BLOCK)
-        self.block_vertices = _distinct_per_block(inv.reshape(f.shape), nb, len(uniq))
+        self.mesh, self.block_vertices = share if share is not None else node_share(mesh, faces)
         self.cost = MannaCost(cfg)
         self.batch = int(cfg["system"]["batch_size"])
         self.timeout = float(cfg["system"]["batch_timeout"])

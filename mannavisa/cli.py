@@ -18,8 +18,11 @@ from .launch import (STATUS_ENV, clean_partial, launch, record_done, record_erro
 from .output import write_json, write_text
 from .rundir import prepare_out
 from .studies.accuracy import run_study
+from .studies import bands
+from .studies import constants as consts
 from .studies.bandwidth import bandwidth_study, knee, parse_sweep, summary
 from .studies.paper import format_table, paper_rows
+from .studies.sensitivity import format_summary, sensitivity_study
 from .system.driver import render_frames, summarize
 from .system.run import run
 
@@ -57,6 +60,19 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--jobs", type=int, default=2, help="points run in parallel (default 2)")
     r = ssub.add_parser("paper", help="the paper's figures against the emulator's, measured now")
     r.add_argument("--json", action="store_true", help="print the rows as JSON")
+    r = ssub.add_parser("constants", help="every model constant with its provenance (paper, derived, assumed)")
+    r.add_argument("--json", action="store_true", help="print them as JSON")
+    r.add_argument("--markdown", action="store_true", help="print docs/models.md's tables")
+    r = ssub.add_parser("sensitivity", help="the assumed constants' ranges against the predicted figures: "
+                                            "results.csv, tornado charts, summary.json")
+    _common(r)
+    r.add_argument("--samples", type=int, default=32, help="seeded joint samples (default 32)")
+    r.add_argument("--seed", type=int, default=0, help="seed of the joint samples (default 0)")
+    r.add_argument("--jobs", type=int, default=2, help="points run in parallel (default 2)")
+    r.add_argument("--constant", dest="only", action="append", default=[], metavar="SECTION.KEY",
+                   help="sweep only this assumed constant (repeatable; default: every one)")
+    r.add_argument("--range", dest="ranges", action="append", default=[], metavar="SECTION.KEY=LO..HI",
+                   help="replace an assumed constant's plausible range (repeatable)")
     return ap
 
 
@@ -210,6 +226,32 @@ def cmd_study_paper(args) -> int:
     return 0
 
 
+def cmd_study_constants(args) -> int:
+    """mannavisa study constants [--json | --markdown]."""
+    if args.json:
+        print(consts.dumps())
+    elif args.markdown:
+        print(consts.markdown(), end="")
+    else:
+        print(consts.text())
+    return 0
+
+
+def cmd_study_sensitivity(args) -> int:
+    """mannavisa study sensitivity CONFIG --out DIR [--samples N] [--seed S]."""
+    if args.samples < 0:
+        raise UserError(f"--samples: must be >= 0, got {args.samples}")
+    bands.assumed(args.only, args.ranges)              # fail fast on a bad constant or range
+    load_config(args.config, args.overrides)
+    out = prepare_out(args.out, args.force)
+    s = sensitivity_study(args.config, out, args.overrides, samples=args.samples, seed=args.seed,
+                          frames=args.frames, jobs=args.jobs, only=args.only, ranges=args.ranges,
+                          progress=sys.stderr.isatty())
+    print(format_summary(s))
+    print(f"-> {out}/results.csv, summary.json, tornado-*.png")
+    return 0
+
+
 def main(argv=None) -> int:
     ap = build_parser()
     args = ap.parse_args(argv)
@@ -224,6 +266,10 @@ def main(argv=None) -> int:
             return cmd_study_bandwidth(args)
         if args.cmd == "study" and args.study == "paper":
             return cmd_study_paper(args)
+        if args.cmd == "study" and args.study == "constants":
+            return cmd_study_constants(args)
+        if args.cmd == "study" and args.study == "sensitivity":
+            return cmd_study_sensitivity(args)
     except INPUT_ERRORS as e:
         print(f"mannavisa: error: {user_message(e)}", file=sys.stderr)
         return getattr(e, "exit_code", UserError.exit_code)

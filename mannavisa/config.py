@@ -24,11 +24,17 @@ try:
 except ModuleNotFoundError:  # Python < 3.11
     import tomli as tomllib
 
+from manna.node import RM_HEADER, RM_WORD
 from mannavisa.errors import ConfigError
+from network.model.topology import PAPER_PORTS
+from visa import fixedpoint as fx
 from visa import shading
+from visa.framebuffer import BANKS
+from visa.renderer import RM_SLOTS
 
 __all__ = [
-    "SCHEMA", "LIGHT_SCHEMA", "CHECKS", "Key", "REQUIRED", "BUILTIN_MESHES",
+    "SCHEMA", "LIGHT_SCHEMA", "CHECKS", "Key", "Prov", "FIXED", "REQUIRED", "BUILTIN_MESHES",
+    "model_constants",
     "load_config", "config_from_text", "config_from_dict", "dump_config",
     "dump_toml", "defaults", "schema_help",
 ]
@@ -165,15 +171,38 @@ _mesh_check.text = "sphere|torus|spheres or a .obj/.ply path"  # type: ignore[at
 
 # --- the schema --------------------------------------------------------------
 
+PROVENANCES = ("paper", "derived", "assumed")
+
+
+@dataclass(frozen=True)
+class Prov:
+    """Where a model constant's value comes from (docs/models.md, `mannavisa
+    study constants`).  kind: "paper" (stated; source gives the section),
+    "derived" (source: from which paper figure, by which arithmetic) or
+    "assumed" (source: the reason; lo..hi the plausible range the
+    sensitivity study and the paper table's bands sweep).  timing: the
+    constant enters a virtual-time figure (False: pixels only)."""
+    kind: str
+    source: str
+    unit: str = ""
+    group: str = ""
+    lo: Any = None
+    hi: Any = None
+    timing: bool = True
+    shown: str | None = None     # the value as the table shows it, if not the number
+
+
 @dataclass(frozen=True)
 class Key:
-    """One config key.  kind: str|float|int|bool|vec3|mat4|tables."""
+    """One config key.  kind: str|float|int|bool|vec3|mat4|tables.  prov:
+    a model constant's provenance (None: not a model constant)."""
     kind: str
     default: Any
     check: Callable[[Any], str | None] | None = None
     doc: str = ""
     optional: bool = False       # None allowed (means "not set")
     items: dict | None = None    # kind "tables": schema of each entry
+    prov: Prov | None = None
 
 
 LIGHT_SCHEMA: dict[str, Key] = {
@@ -182,6 +211,14 @@ LIGHT_SCHEMA: dict[str, Key] = {
 }
 
 SHADINGS = shading.NAMES
+
+
+def _i860(work: str, lo: float, hi: float) -> "Prov":
+    """An i860 cycle estimate (manna/costmodel.py) and its range."""
+    return Prov("assumed", work + "; no cycle counts in the paper (estimated at about one flop "
+                "per cycle); lo x0.5: the i860's dual-operation mode (an add and a multiply per "
+                "cycle), hi x2: compiled code's loads, stores and pipeline stalls",
+                "cycles", "MANNA", lo=lo, hi=hi)
 
 SCHEMA: dict[str, Key] = {
     "scene.mesh": Key("str", "sphere", _mesh_check, "built-in mesh or .obj/.ply path"),
@@ -207,41 +244,188 @@ SCHEMA: dict[str, Key] = {
     "display.height": Key("int", 1024, between(1, 8192), "frame height, pixels"),
     "display.background": Key("vec3", [0.0, 0.0, 0.0], each(between(0, 1)), "background RGB"),
     "visa.shading": Key("str", "reflectance-map", one_of(*SHADINGS), "shading method"),
-    "visa.rm_size": Key("int", 180, between(45, 720), "reflectance map size (entries per axis)"),
-    "visa.atan_bits": Key("int", 10, between(4, 16), "mantissa bits of the arctan table address"),
+    "visa.rm_size": Key("int", 180, between(45, 720), "reflectance map size (entries per axis)",
+                        prov=Prov("paper", "sec. 4: '180 by 180 = 32400 RM-entries'", "entries/axis",
+                                  "shader")),
+    "visa.atan_bits": Key("int", 10, between(4, 16), "mantissa bits of the arctan table address",
+                          prov=Prov("assumed", "the arctan tables' address width is not given (Figure 6 "
+                                    "labels 16-bit paths); 10 bits resolve the 180 cells' boundaries "
+                                    "(docs/accuracy.md); lo 8 / hi 12: a 256- to 4096-word table per "
+                                    "exponent.  Pixels only, no time: study accuracy covers it",
+                                    "bits", "shader", lo=8, hi=12, timing=False)),
     "visa.local_viewer": Key("bool", True, None, "phong/gouraud: per-pixel view vector (false: viewer at infinity)"),
     "visa.rm_lazy": Key("bool", False, None, "render: compute only the RM cells the frame's triangles can address"),
-    "visa.bank_sequence": Key("str", "even-odd", one_of("even-odd", "plain"), "frame buffer bank order"),
-    "visa.bank_fifo": Key("int", 4, between(1, 64), "writes each frame-buffer bank controller holds (in service + queued)"),
-    "visa.fcm_bits": Key("int", 8, between(1, 16), "frame counter memory bits per pixel (sec. 5)"),
-    "visa.t_pixel": Key("float", 20e-9, ge(0), "pipeline clock per pixel, s (50 MHz; FCM init of 1/255 of 1280x1024 in ~0.1 ms, sec. 5)"),
-    "visa.t_fb_write": Key("float", 25e-9, gt(0), "image-bus write displacement, s (40 M pixels/s, sec. 6); banks busy 8x this"),
-    "visa.t_scanline": Key("float", 0.0, ge(0), "extra time per scanline, s (0: the SI runs behind the FIFO, sec. 3.2)"),
-    "visa.t_triangle": Key("float", 25e-9, ge(0), "parameter-set load per triangle, s (about one clock: the initialising registers are double buffered)"),
-    "visa.paramset_layout": Key("str", "default", one_of("default", "compact", "wide"), "parameter set layout"),
+    "visa.bank_sequence": Key("str", "even-odd", one_of("even-odd", "plain"), "frame buffer bank order",
+                              prov=Prov("paper", "sec. 6, Figure 10b: even lines A..H, odd lines E F G H A B C D",
+                                        "", "frame buffer")),
+    "visa.bank_fifo": Key("int", 2, between(1, 64), "writes each frame-buffer bank controller holds (in service + queued)",
+                          prov=Prov("assumed", "sec. 6 names 'individual bank controllers', not their depth.  "
+                                    "2: the write in service plus one latched (address, data), the least "
+                                    "that frees the image bus while a bank completes its 200 ns cycle; the "
+                                    "paper adds the even/odd sequence to raise the write rate, which pays "
+                                    "only while controller queues are short.  lo 1: no latch; hi 8: a small "
+                                    "FIFO per controller", "writes", "frame buffer", lo=1, hi=8)),
+    "visa.fcm_bits": Key("int", 8, between(1, 16), "frame counter memory bits per pixel (sec. 5)",
+                         prov=Prov("paper", "sec. 5: 'a 8-bit frame counter memory (FCM)'", "bits", "Z-filter")),
+    "visa.t_pixel": Key("float", 20e-9, ge(0), "pipeline clock per pixel, s (50 MHz; FCM init of 1/255 of 1280x1024 in ~0.1 ms, sec. 5)",
+                        prov=Prov("derived", "sec. 5: the FCM segment (1/255 of 1280 x 1024 = 5,140 entries) "
+                                  "is initialised in '0.1 ms', one entry per clock: 0.1 ms / 5,140 = "
+                                  "19.5 ns, a 20 ns (50 MHz) clock for the PCC, the SI and the RGB "
+                                  "pipeline (one pixel per clock); RM words load at the same rate",
+                                  "s", "rendering processor")),
+    "visa.t_fb_write": Key("float", 25e-9, gt(0), "image-bus write displacement, s (40 M pixels/s, sec. 6); banks busy 8x this",
+                           prov=Prov("paper", "sec. 6: 'With an access time-displacement of 25ns a maximum "
+                                     "write-input bandwidth of 40 Mpixel/sec'", "s", "frame buffer")),
+    "visa.t_scanline": Key("float", 0.0, ge(0), "PCC: time to take the next span from the SI FIFO, s",
+                           prov=Prov("assumed", "the PCC loads the next span's x and z from the FIFO while it "
+                                     "issues the last pixel of the current one (the span's end, x = x_r - 1, "
+                                     "is known a clock ahead): 0.  hi: one clock per span",
+                                     "s", "rendering processor", lo=0.0, hi=20e-9)),
+    "visa.t_triangle": Key("float", 20e-9, ge(0), "SI: swap of the double-buffered initialising registers per parameter set, s",
+                           prov=Prov("assumed", "sec. 3: each polygon's parameter set is loaded into the "
+                                     "pipelines' initialising registers.  The FIFO of sec. 3.2 balances the "
+                                     "load across polygons only if the SI can start the next polygon while "
+                                     "the PCC still works on this one, i.e. the registers are double "
+                                     "buffered: one clock (the swap).  hi 6 clocks: the six words the SI "
+                                     "reads (x_l, x_r, two edge slopes, z, dz/dy) copied over one bus",
+                                     "s", "rendering processor", lo=20e-9, hi=120e-9)),
+    "visa.si_clocks_per_scanline": Key("int", 4, between(0, 64), "SI: pipeline clocks per scanline (Algorithm 1's four steps, sec. 3.2)",
+                                       prov=Prov("assumed", "sec. 3.2: 'Four computation steps, illustrated by "
+                                                 "algorithm 1, are required'.  Step 4 steps the edges for the "
+                                                 "next scanline (drawn as its initialisation), so that "
+                                                 "scanline's step 1 waits for it, and Algorithm 2 runs the "
+                                                 "normal initializer in lock step with a NOOP step: one step "
+                                                 "per clock, scanlines not overlapped, 4.  lo 1: steps 1-3 "
+                                                 "pipelined behind the one-add edge recurrence",
+                                                 "clocks", "rendering processor", lo=1, hi=4)),
+    "visa.si_fifo_depth": Key("int", 16, between(1, 4096), "spans the SI -> PCC FIFO holds (sec. 3.2)",
+                              prov=Prov("assumed", "sec. 3.2: 'To achieve a sufficient load balance between "
+                                        "the SI and the PCC units a FIFO-buffer is used'; no depth.  Balancing "
+                                        "short against long spans needs the spans of a few polygons (a "
+                                        "15-pixel triangle has about 6 scanlines): 16 entries, a 16-word FIFO "
+                                        "part or register file.  lo 2: the least that buffers beyond the "
+                                        "PCC's input register; hi 256: a 256-word FIFO chip",
+                                        "spans", "rendering processor", lo=2, hi=256)),
+    "visa.t_zcompare": Key("float", 20e-9, ge(0), "Z-filter: extra time of a pixel that needs the z-memory comparison (FCM == FC), s",
+                           prov=Prov("assumed", "sec. 5: where FCM != FC 'the z-value comparison can be "
+                                     "substituted by a much faster comparison of the FC-state with the "
+                                     "FCM-entries', z is written directly; FCM == FC needs the z-memory read "
+                                     "and the 24-bit comparison before the write, one more memory cycle: "
+                                     "a clock.  lo 0: read-modify-write within the clock.  The paper's rows "
+                                     "do not depend on it: on the convex sphere no pixel is drawn twice "
+                                     "(0 comparisons)", "s", "Z-filter", lo=0.0, hi=20e-9)),
+    "visa.rgb_stages": Key("int", 20, between(0, 256), "RGB pipeline stages (Figure 2): drained once per frame",
+                           prov=Prov("paper", "Figure 2: the RGB pipeline's '20 stages'.  No fill per polygon: "
+                                     "the FIFO lets scanlines of consecutive polygons follow each other, so "
+                                     "a polygon's values (hue, saturation, RM, mode) travel with its pixels "
+                                     "and the pipeline never drains between polygons; it drains once per "
+                                     "frame, before the Z-filter beside its last stage is done: 20 clocks = "
+                                     "400 ns, charged (2.4e-5 of a 17 ms frame)", "stages",
+                                     "rendering processor")),
+    "visa.paramset_layout": Key("str", "default", one_of("default", "compact", "wide"), "parameter set layout",
+                                prov=Prov("derived", "sec. 2: 50 MB/s / 520 K polygons/s = 96.2 bytes per "
+                                          "parameter set; visa/paramset.py lays the fields of sec. 3.1 out in "
+                                          "96 (the 530 K parameter sets/s of sec. 7 would give 94.3)",
+                                          "bytes", "network", shown="96 bytes (default)")),
     "visa.dirty_phong_pixels": Key("float", 4.0, gt(0), "dirty-phong vertex spacing budget, pixels"),
     "system.output": Key("str", "mono", one_of("mono", "stereo", "look-around"), "output mode"),
     "system.channels": Key("int", 1, between(1, 4), "VISA channels (default: from output)"),
     "system.manna_nodes": Key("int", 8, between(1, 1024), "MANNA nodes"),
-    "system.link_bandwidth": Key("float", 50e6, gt(0), "link bandwidth, bytes/s per direction"),
-    "system.link_latency": Key("float", 1e-6, ge(0), "link latency, s per hop"),
+    "system.link_bandwidth": Key("float", 50e6, gt(0), "link bandwidth, bytes/s per direction",
+                                 prov=Prov("paper", "sec. 2: 'The communication bandwidth per node amounts to "
+                                           "2 x 50 Mbytes per second'; one link per node", "B/s", "network")),
+    "system.link_latency": Key("float", 1e-6, ge(0), "link latency, s per hop",
+                               prov=Prov("assumed", "not in the paper: a message head's set-up through one "
+                                         "byte-wide crossbar (route byte, arbitration, a few bytes at 20 ns) "
+                                         "and the link protocol; lo 0.1 us (hardware set-up only), hi 5 us "
+                                         "(set-up driven by node software)", "s", "network", lo=0.1e-6,
+                                         hi=5e-6)),
     "system.topology": Key("str", "auto", one_of("auto", "single", "clustered"), "network topology"),
-    "system.batch_timeout": Key("float", 50e-6, gt(0), "a node sends a partial batch this long after its first parameter set, s"),
-    "system.batch_size": Key("int", 64, between(1, 65536), "parameter sets per message"),
+    "system.nodes_per_cluster": Key("int", 10, between(1, 15), "clustered topology: MANNA nodes per cluster crossbar",
+                                    prov=Prov("paper", "sec. 2: each cluster's '16x16 crossbar switch ... "
+                                              "interconnects 10 computation units'; its 'remaining six free "
+                                              "links' go to six joining crossbars", "nodes", "network")),
+    "system.grow_clusters": Key("bool", True, None, "clustered: more nodes per cluster when the VISAs would find no free port (false: an error)"),
+    "system.batch_timeout": Key("float", 50e-6, gt(0), "a node sends a partial batch this long after its first parameter set, s",
+                                prov=Prov("assumed", "MANNA's software, not in the paper: a node flushes a "
+                                          "partial message on a timer; lo 10 us, hi 200 us (at 50 MB/s a full "
+                                          "64-set message takes 123 us)", "s", "network", lo=10e-6, hi=200e-6)),
+    "system.batch_size": Key("int", 64, between(1, 65536), "parameter sets per message",
+                             prov=Prov("assumed", "MANNA's software, not in the paper: 64 x 96 B = 6 KB "
+                                       "messages; lo 16 (1.5 KB), hi 256 (24 KB)", "parameter sets",
+                                       "network", lo=16, hi=256)),
     "system.rm_every_frame": Key("bool", False, None, "recompute the reflectance map every frame"),
     "stereo.eye_separation": Key("float", 0.1, ge(0), "distance between the eyes, world units"),
     "stereo.convergence": Key("float", 3.0, gt(0), "distance of zero parallax, world units"),
     "look_around.fov_x_deg": Key("float", 0.0, ge_lt(0, 180), "angle between channels, degrees (0: each channel's horizontal fov)"),
-    "manna.clock_hz": Key("float", 50e6, gt(0), "MANNA CPU clock"),
-    "manna.cpus_per_node": Key("int", 2, between(1, 2), "CPUs per node"),
-    "manna.cycles_transform": Key("float", 64.0, ge(0), "i860 cycles per vertex: 4x4 position, 3x3 normal, 1/w"),
-    "manna.cycles_cull": Key("float", 20.0, ge(0), "cycles per triangle: back-face test"),
-    "manna.cycles_clip": Key("float", 40.0, ge(0), "cycles per front-facing triangle: frustum tests"),
-    "manna.cycles_clip_straddle": Key("float", 600.0, ge(0), "extra cycles per triangle that must be clipped"),
-    "manna.cycles_setup": Key("float", 280.0, ge(0), "cycles per parameter set: setup and packing"),
-    "manna.cycles_rm_entry": Key("float", 60.0, ge(0), "cycles per reflectance-map entry"),
-    "manna.cycles_rm_light": Key("float", 60.0, ge(0), "extra cycles per RM entry and light"),
+    "manna.clock_hz": Key("float", 50e6, gt(0), "MANNA CPU clock",
+                          prov=Prov("assumed", "sec. 2 names the i860XP, not its clock; it was made for 40 and "
+                                    "50 MHz: 50 MHz (lo 40 MHz)", "Hz", "MANNA", lo=40e6, hi=50e6)),
+    "manna.cpus_per_node": Key("int", 2, between(1, 2), "CPUs per node",
+                               prov=Prov("paper", "sec. 2: 'a dual-i860XP processor shared memory "
+                                         "architecture', both 'operating totally symmetrical'", "CPUs", "MANNA")),
+    "manna.cycles_transform": Key("float", 64.0, ge(0), "i860 cycles per vertex: 4x4 position, 3x3 normal, 1/w",
+                                  prov=_i860("4x4 position 28 flops + 3x3 normal 15 + 1/w by "
+                                             "Newton-Raphson 20: 64 per vertex", 32.0, 128.0)),
+    "manna.cycles_cull": Key("float", 20.0, ge(0), "cycles per triangle: back-face test",
+                             prov=_i860("homogeneous 3x3 determinant, 14 flops + branch: 20", 10.0, 40.0)),
+    "manna.cycles_clip": Key("float", 40.0, ge(0), "cycles per front-facing triangle: frustum tests",
+                             prov=_i860("6 plane tests x 3 vertices: 40", 20.0, 80.0)),
+    "manna.cycles_clip_straddle": Key("float", 600.0, ge(0), "extra cycles per triangle that must be clipped",
+                                      prov=_i860("Sutherland-Hodgman against the planes crossed, then a "
+                                                 "fan: 600", 300.0, 1200.0)),
+    "manna.cycles_setup": Key("float", 280.0, ge(0), "cycles per parameter set: setup and packing",
+                              prov=_i860("sort 10, 3 reciprocals 60, edges 15, planes 64, 18 "
+                                         "conversions 72, packing + checksum 48: 280", 140.0, 560.0)),
+    "manna.cycles_rm_entry": Key("float", 60.0, ge(0), "cycles per reflectance-map entry",
+                                 prov=_i860("tan, normalise, table pow: 60 per entry", 30.0, 120.0)),
+    "manna.cycles_rm_light": Key("float", 60.0, ge(0), "extra cycles per RM entry and light",
+                                 prov=_i860("N.L, R.V and the highlight: 60 per entry and light", 30.0, 120.0)),
 }
+
+
+#: Model constants that are not config keys: name -> (value, as the layer
+#: that uses it holds it, provenance).  With the keys' prov above, the one
+#: registry docs/models.md and `mannavisa study constants` print.
+FIXED: dict[str, tuple[Any, Prov]] = {
+    "visa.banks": (BANKS, Prov("paper", "sec. 6, Figure 10a: 'eight identical memory banks (A-Bank, ..., "
+                               "H-Bank)', each with an upper and a lower half (double buffering)", "banks",
+                               "frame buffer")),
+    "visa.bank_busy": (BANKS, Prov("derived", "sec. 6: eight banks written in turn 25 ns apart give 40 M "
+                                   "pixels/s only if one write keeps a bank busy 8 x 25 ns = 200 ns (faster "
+                                   "banks would need no interleave): t_bank = 8 x visa.t_fb_write",
+                                   "x t_fb_write", "frame buffer", shown="8 x t_fb_write = 200 ns")),
+    "visa.fcm_segments": (fx.fcm_segments(fx.FCM_BITS_DEFAULT),
+                          Prov("derived", "Figure 8: a 2-bit FCM has 3 segments, 2^bits - 1, the most that "
+                               "keep FC different from every FCM entry at a frame's start: 2^8 - 1 = 255; "
+                               "one segment is initialised per frame", "segments", "Z-filter")),
+    "visa.z_bits": (fx.Z_BITS, Prov("paper", "sec. 5: 'the entire 24-bit z-memory'", "bits", "Z-filter",
+                                    timing=False)),
+    "visa.rm_maps": (RM_SLOTS, Prov("paper", "sec. 3.3: 'the VISA shader hardware contains up to eight RM's'",
+                                    "maps", "shader", timing=False)),
+    "network.crossbar_ports": (PAPER_PORTS, Prov("paper", "sec. 2: 'a byte-wide 16x16 crossbar switch'",
+                                                 "ports", "network")),
+    "manna.rm_word_bytes": (RM_WORD, Prov("derived", "Figure 6's 16-bit shader paths: an RM entry (the "
+                                          "12-bit lightness, visa.fixedpoint) travels as one 16-bit word, "
+                                          f"16 / 8 = 2 bytes, + a {RM_HEADER}-byte header per map", "bytes",
+                                          "MANNA")),
+}
+
+
+def model_constants() -> list[dict]:
+    """Every model constant with its provenance, config keys first (in
+    schema order), then FIXED: key, value, shown, unit, provenance,
+    source, lo and hi (assumed only), group, config_key, timing."""
+    out = []
+    items = [(k, key.default, key.prov, True) for k, key in SCHEMA.items() if key.prov is not None]
+    items += [(k, v, pv, False) for k, (v, pv) in FIXED.items()]
+    for k, value, pv, is_key in items:
+        row = {"key": k, "value": value, "shown": pv.shown, "unit": pv.unit, "provenance": pv.kind,
+               "source": pv.source, "group": pv.group, "config_key": is_key, "timing": pv.timing}
+        if pv.kind == "assumed":
+            row["lo"], row["hi"] = pv.lo, pv.hi
+        out.append(row)
+    return out
 
 
 def _sections(schema: dict[str, Key]) -> set[str]:

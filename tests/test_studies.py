@@ -1,6 +1,6 @@
 """mannavisa.studies (paper, bandwidth): the paper table (every figure measured by running the
-models, held within 5 % of the paper) and the throughput sweep (physics,
-failed points, CSV columns, chart)."""
+models; calibrations held within 5 % of the paper, predictions within their
+bands) and the throughput sweep (physics, failed points, CSV columns, chart)."""
 from __future__ import annotations
 
 import csv
@@ -29,50 +29,91 @@ PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 
 @pytest.fixture(scope="module")
 def paper():
-    """All rows, measured once by the same function `study paper` uses (~15 s)."""
+    """All rows, measured once by the same function `study paper` uses
+    (~40 s: the two prediction bands take 14 VISA frames and 8 runs)."""
     return {r["name"]: r for r in PT.paper_rows()}
 
 
 
 
-def test_160_node_machine_counts_are_reported(paper):
-    """160 nodes do not fit the paper's 10 x 10 layout: the configured
-    machine's own counts are reported (no paper value to compare with)."""
-    c, a = paper["160 nodes as configured: cluster crossbars"], paper["160 nodes as configured: crossbars in all"]
+def test_machine_counts_are_reported(paper):
+    """The paper's machine (configs/manna-paper.toml) has the paper's 10
+    cluster and 16 crossbars; 160 nodes do not fit that layout: the larger,
+    extrapolated machine's own counts are reported without a paper value."""
+    c, a = paper["160 nodes (extrapolated wiring): cluster crossbars"], paper[
+        "160 nodes (extrapolated wiring): crossbars in all"]
     assert c["paper"] is None and a["paper"] is None
     assert c["emulator"] * 11 >= 160 and a["emulator"] > c["emulator"]
+    assert paper["paper's machine: cluster crossbars"]["emulator"] == 10
+    assert paper["paper's machine: crossbars in all"]["emulator"] == 16
 
-PAPER_ROWS = [
+
+#: the rows with a paper value: the figures the paper states, and their role
+CALIBRATIONS = [
     "overall throughput, 8 MANNA nodes -> 1 VISA at 50 MB/s",
-    "parameter sets MANNA transfers per second",
-    "VISA maximum, 15-pixel polygons",
     "frame-buffer writes, even/odd interleave, large polygons",
     "Z-filter init per frame, 8-bit FCM, 1280x1024",
     "RM speed-up S = Np/NE, 0.3 M shaded pixels",
     "RM speed-up S = Np/NE, ~4 M shaded pixels",
-    "paper's cluster layout: cluster crossbars",
-    "paper's cluster layout: crossbars in all",
-    "160 nodes -> 1 VISA (mono) aggregate",
-    "160 nodes -> 2 VISA (stereo) aggregate",
-    "160 nodes -> 4 VISA (look-around) aggregate",
+    "paper's machine: cluster crossbars",
+    "paper's machine: crossbars in all",
 ]
+PREDICTIONS = [
+    "parameter sets MANNA transfers per second",
+    "VISA maximum, 15-pixel polygons",
+]
+PAPER_ROWS = CALIBRATIONS + PREDICTIONS
+
+
+@pytest.mark.parametrize("name", CALIBRATIONS)
+def test_calibration_rows_within_5_percent(paper, name):
+    """A calibration agrees by construction (a constant was set from the
+    figure): it must, within 5 %, and it names the constant."""
+    r = paper[name]
+    assert r["role"] == "calibration" and r["calibrated"]
+    assert r["ratio"] == pytest.approx(r["emulator"] / r["paper"])
+    assert abs(r["ratio"] - 1.0) <= 0.05, f"{name}: emulator {r['emulator']:.6g} vs paper {r['paper']:.6g}"
+    assert "band_lo" not in r
+
+
+@pytest.mark.parametrize("name", PREDICTIONS)
+def test_prediction_rows_have_their_band(paper, name):
+    """A prediction is what the model gives (whatever it is): its band over
+    the assumed constants' ranges holds it."""
+    r = paper[name]
+    assert r["role"] == "prediction" and "calibrated" not in r
+    assert r["ratio"] == pytest.approx(r["emulator"] / r["paper"])
+    assert r["band_lo"] <= r["emulator"] <= r["band_hi"]
+
+
+def test_the_predictions_come_out_of_the_models(paper):
+    """The 15-pixel figure is the SI/FIFO/PCC model's: its band is wide
+    (the unknown constants matter), the SI free gives more, a one-entry
+    FIFO less and a deep FIFO more; the link figure is 50 MB/s / 96 B,
+    which no assumed constant moves."""
+    v = paper["VISA maximum, 15-pixel polygons"]
+    assert v["band_hi"] > 1.2 * v["band_lo"]
+    free = paper["VISA 15-px polygons, the SI free (si_clocks_per_scanline = 0)"]["emulator"]
+    one = paper["VISA 15-px polygons, SI FIFO of 1 span"]["emulator"]
+    deep = paper["VISA 15-px polygons, SI FIFO of 256 spans"]["emulator"]
+    assert free > deep > v["emulator"] > one
+    link = paper["parameter sets MANNA transfers per second"]
+    assert link["band_lo"] == link["band_hi"] == pytest.approx(50e6 / 96)
 
 
 def _names(params):
     return [p.values[0] if hasattr(p, "values") else p for p in params]
 
 
-@pytest.mark.parametrize("name", PAPER_ROWS)
-def test_paper_row_within_5_percent(paper, name):
-    r = paper[name]
-    assert r["paper"] is not None and r["emulator"] is not None
-    assert r["ratio"] == pytest.approx(r["emulator"] / r["paper"])
-    assert abs(r["ratio"] - 1.0) <= 0.05, f"{name}: emulator {r['emulator']:.6g} vs paper {r['paper']:.6g}"
-
-
 def test_every_paper_figure_is_checked(paper):
+    """Only figures the paper states carry a paper value (the 2 and 4 VISA
+    aggregates are not in the paper)."""
     with_paper = {n for n, r in paper.items() if r["paper"] is not None}
     assert with_paper == set(_names(PAPER_ROWS))
+    for n, r in paper.items():
+        assert ("role" in r) == (r["paper"] is not None), n
+    for c in (2, 4):
+        assert paper[f"paper's machine -> {c} VISA ({PT.OUTPUTS[c]}) aggregate"]["paper"] is None
 
 
 def test_paper_rows_shape_and_extra_rows(paper):
@@ -89,7 +130,7 @@ def test_paper_rows_shape_and_extra_rows(paper):
     assert paper["z-memory preload / FCM init"]["emulator"] == pytest.approx(255, rel=0.01)
     # model only what the scene needs
     for c in (1, 4):
-        assert paper[f"160 nodes -> {c} VISA: switches simulated"]["emulator"] < 20
+        assert paper[f"paper's machine -> {c} VISA: switches simulated"]["emulator"] < 16
     assert paper["mono run: triangles that never cross a link"]["emulator"] > 0
     # a lazy RM computes fewer entries than the full map, so S grows
     for what in ("0.3 M", "~4 M"):
@@ -97,6 +138,9 @@ def test_paper_rows_shape_and_extra_rows(paper):
         assert 0 < ne < PT.PAPER_RM_ENTRIES
         assert (paper[f"lazy RM: S = Np/NE_addressed, {what} px"]["emulator"]
                 > paper[f"RM speed-up S = Np/NE, {what} shaded pixels"]["emulator"])
+    # up to four VISA on the paper's machine: each on its own link
+    agg = [paper[f"paper's machine -> {c} VISA ({PT.OUTPUTS[c]}) aggregate"]["emulator"] for c in (1, 2, 4)]
+    assert agg[0] < agg[1] < agg[2]
 
 
 def test_format_table_aligned(paper):
@@ -104,6 +148,8 @@ def test_format_table_aligned(paper):
     lines = text.splitlines()
     assert lines[0].startswith("figure") and set(lines[1]) <= {"-", " "}
     assert any("520 K" in line for line in lines)
+    assert any("calibration" in line for line in lines) and any("prediction" in line for line in lines)
+    assert "calibrates visa.t_pixel" in text
 
 
 def test_cli_study_paper_json(monkeypatch, capsys, paper):
@@ -113,6 +159,9 @@ def test_cli_study_paper_json(monkeypatch, capsys, paper):
     assert isinstance(rows, list) and len(rows) == len(paper)
     for r in rows:
         assert {"name", "emulator", "paper", "ratio", "unit"} <= set(r)
+        if r["paper"] is not None:
+            assert r["role"] in ("calibration", "prediction")
+            assert (r["role"] == "prediction") == ("band_lo" in r and "band_hi" in r)
 
 
 # --- lazy RM: the kernel's addressed cells against the scalar reference ------------

@@ -1,11 +1,12 @@
 """A VISA renderer process's role: one channel's rendering processor fed
 by the messages the network model delivered, in arrival order.
 
-Queueing: a batch starts when it has arrived and the previous one is done
-(the input FIFO is deep enough to absorb a frame: no back-pressure onto
-the link).  Reflectance maps arriving in a frame are
-loaded (one RM word per 25 ns clock) into the RM bank the next frame
-will use, while this frame shades from the other bank.
+Queueing: the scanline initializer takes a batch's first parameter set
+when the batch has arrived (the input FIFO is deep enough to absorb a
+frame: no back-pressure onto the link).  Reflectance maps arriving in a
+frame are loaded (one RM word per pipeline clock, t_pixel) into the RM
+bank the next frame will use, while this frame shades from the other
+bank; the input takes no parameter set meanwhile.
 """
 from __future__ import annotations
 
@@ -16,9 +17,9 @@ from .renderer import PS, VisaRenderer
 
 
 class VisaNode:
-    def __init__(self, channel: int, name: str, cfg: dict, lighting):
+    def __init__(self, channel: int, name: str, cfg: dict, lighting, shade: bool = True):
         self.channel, self.name = channel, name
-        self.r = VisaRenderer(cfg, lighting)
+        self.r = VisaRenderer(cfg, lighting, shade)
         self.busy = 0.0
         self.stall = 0.0
 
@@ -55,9 +56,7 @@ class VisaNode:
         {delivery index: RM maps}."""
         r = self.r
         self.r.fb.clear_back()                                  # r.begin_frame()
-        r.t = 0
-        r.bank_ring[:] = 0
-        r.bank_last[:] = 0
+        r.restart_clock()
         order = np.argsort(arrival, kind="stable")
         a_ps = np.rint(arrival / PS).astype(np.int64)       # == int(round(arrival / PS))
         busy = 0
@@ -78,9 +77,10 @@ class VisaNode:
                 r.load_rm(next_slot, m)   # for the next frame
                 dt = int(m.size) * r.t_pix
                 r.t += dt
+                r.hold_input()
                 busy += dt
         st = r.end_frame()
-        busy += st["fcm_init_entries"] * r.t_pix
+        busy += (st["fcm_init_entries"] + r.rgb_stages) * r.t_pix
         st["end_s"] = r.t * PS
         st["busy_s"] = busy * PS
         self.busy += busy * PS

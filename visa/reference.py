@@ -13,7 +13,8 @@ hardware's order,
        | Gouraud: lightness straight from the interpolated accumulators
        | Phong: float64 shading at the pixel centre (written here, on its own)
     -> HLS->RGB table row (visa.hls.table_row)
-    -> frame-buffer bank write (visa.framebuffer.bank_of) and timing model.
+    -> frame-buffer bank write (visa.framebuffer.bank_of) and timing model
+       (the SI, its FIFO and the PCC as two clocks, sec. 3.2: visa.fast.kernel).
 
 Per-pixel Python loops: use small frames only (tests, 64x48 .. 320x256).
 
@@ -150,6 +151,14 @@ class ReferenceVisa:
         self.bank_queue = [[0] * self.bank_fifo for _ in range(BANKS)]
         self.bank_head = [0] * BANKS
         self.bank_free = [0] * BANKS
+        # SI -> FIFO -> PCC (sec. 3.2): the SI's clock, when the PCC took
+        # each FIFO entry; the Z-filter's z-memory path; the RGB stages
+        self.t_si = int(v["si_clocks_per_scanline"]) * self.t_pix
+        self.si_t = 0
+        self.si_taken = [0] * int(v["si_fifo_depth"])
+        self.si_head = 0
+        self.t_zc = int(round(float(v["t_zcompare"]) / PS))
+        self.rgb_stages = int(v["rgb_stages"])
         self.lights, self.lcols, self.mat = [], [], [0.0, 0.0, 0.0, 0.0]
         if lighting is not None:
             self.lights = [list(map(float, r)) for r in lighting.dirs]
@@ -187,12 +196,15 @@ class ReferenceVisa:
         return self.t - t0
 
     def end_frame(self) -> dict:
+        drain = self.rgb_stages * self.t_pix
+        self.t += drain
         init_entries = self.zf.end_frame()
         self.t += init_entries * self.t_pix
+        self.si_t = self.t
         self.fb.swap()
         st = dict(self.counts)
         st.update({"fb_stall_s": self.stall_ps * PS, "fcm_init_entries": init_entries,
-                   "fcm_init_s": init_entries * self.t_pix * PS,
+                   "fcm_init_s": init_entries * self.t_pix * PS, "pipeline_drain_s": drain * PS,
                    "rm_entries_loaded": self.rm_entries_loaded})
         self.counts = dict.fromkeys(COUNTER_KEYS, 0)
         self.stall_ps = 0
@@ -218,15 +230,17 @@ class ReferenceVisa:
         rgb_write = bool(ctrl & ps.RGBWRITE_BIT)
         row_rgb = self._hls_row(p["hue"], p["sat"])
         half = self.fb.back      # the renderer always draws into the back half
-        self.t += self.t_tri
+        self.si_t += self.t_tri
         self.counts["parameter_sets"] += 1
         W = self.width
         # The XYZ pipeline (SI -> FIFO -> PCC) and the RGB pipeline (normal
         # initializer -> shader) run side by side on the same spans.
         pcc = pixel_coordinate_calculator(p, W)
         for row, a, b, n_start in normal_initializer(p, scanline_initializer(p, W)):
-            self.t += self.t_scan
+            self.si_t += self.t_si
             self.counts["scanlines"] += 1
+            if a < b:
+                self._fifo()
             n = list(n_start)
             for x in range(a, b):
                 px, py, z = next(pcc)
@@ -244,11 +258,23 @@ class ReferenceVisa:
                 n = [n[c] + p["dndx"][c] for c in range(3)]
         assert next(pcc, None) is None
 
+    def _fifo(self):
+        """A span enters the SI -> PCC FIFO when an entry is free (the PCC
+        took the one D spans back); the PCC takes it when done with the
+        last one."""
+        h = self.si_head
+        self.si_t = max(self.si_t, self.si_taken[h])
+        self.t = max(self.t, self.si_t)
+        self.si_taken[h] = self.t
+        self.si_head = (h + 1) % len(self.si_taken)
+        self.t += self.t_scan
+
     def _z_test(self, pix: int, z: int, ztest: bool, zwrite: bool) -> bool:
         zf = self.zf
         if ztest and zwrite:
             c0, s0 = zf.comparisons, zf.skipped
             vis = zf.test_and_write(pix, z)
+            self.t += (zf.comparisons - c0) * self.t_zc
             self.counts["z_comparisons"] += zf.comparisons - c0
             self.counts["z_comparisons_skipped"] += zf.skipped - s0
             return vis
@@ -258,6 +284,7 @@ class ReferenceVisa:
                 self.counts["z_comparisons_skipped"] += 1
             else:
                 self.counts["z_comparisons"] += 1
+                self.t += self.t_zc
                 vis = z < int(zf.zmem[pix])
         if vis and zwrite:
             zf.zmem[pix] = z

@@ -12,7 +12,7 @@ from .errors import ParamsetError
 from .fast.kernel import (C_IDLE_PS, C_HIDDEN, C_PIXELS, C_SCANLINES, C_STALL_PS, C_TRIS, C_WRITTEN,
                           C_ZCMP, C_ZSKIP, N_COUNTERS, render_batch)
 from .fast.normal_shader import atan_runs
-from .framebuffer import SEQUENCES, FrameBuffer
+from .framebuffer import BANKS, SEQUENCES, FrameBuffer
 from .hls import HLSTable
 from .normal_shader import atan_table, zn_rim_factor
 from .shading import EXTENDED_MODES, MODE_FAST_PHONG, MODE_PHONG
@@ -29,7 +29,11 @@ PS = 1e-12
 
 
 class VisaRenderer:
-    def __init__(self, cfg: dict, lighting=None):
+    """shade False: timing only (studies that need no image: the colour
+    computation and the frame-buffer colour write are skipped; every
+    counter and virtual time is the same as with shading)."""
+
+    def __init__(self, cfg: dict, lighting=None, shade: bool = True):
         d, v = cfg["display"], cfg["visa"]
         self.width, self.height = int(d["width"]), int(d["height"])
         bg = np.rint(np.asarray(d["background"], np.float64) * 255).astype(np.uint8)
@@ -50,11 +54,19 @@ class VisaRenderer:
         self.t_scan = int(round(float(v["t_scanline"]) / PS))
         self.t_pix = int(round(float(v["t_pixel"]) / PS))
         self.t_fbw = int(round(float(v["t_fb_write"]) / PS))
-        self.t_bank = 8 * self.t_fbw
-        self.bank_fifo = int(v.get("bank_fifo", 1))
+        self.t_bank = BANKS * self.t_fbw
+        self.bank_fifo = int(v["bank_fifo"])
         self.bank_ring = np.zeros((8, self.bank_fifo), np.int64)
         self.bank_head = np.zeros(8, np.int64)
         self.bank_last = np.zeros(9, np.int64)     # 8 banks + the image bus
+        # XYZ pipeline: the SI's time per scanline (its clock is the pipeline's),
+        # the SI -> PCC FIFO (when the PCC took each entry), [SI clock, head]
+        self.t_si = int(v["si_clocks_per_scanline"]) * self.t_pix
+        self.si_ring = np.zeros(int(v["si_fifo_depth"]), np.int64)
+        self.si_state = np.zeros(2, np.int64)
+        self.t_zc = int(round(float(v["t_zcompare"]) / PS))
+        self.rgb_stages = int(v["rgb_stages"])
+        self.shade = bool(shade)
         self.counters = np.zeros(N_COUNTERS, np.int64)
         self.t = 0                      # virtual clock, ps
         self.lights = np.zeros((0, 3))
@@ -127,7 +139,8 @@ class VisaRenderer:
             self.bank_plain, self.t_tri, self.t_scan, self.t_pix, self.t_fbw, self.t_bank,
             self.bank_ring, self.bank_head, self.bank_last, self.t, self.counters, self.rm_touch,
             self.zn_k, np.full(n, -1, np.int64) if gate is None else gate,
-            self.atan_runs, self.atan_centre_hi)
+            self.atan_runs, self.atan_centre_hi,
+            self.t_si, self.t_zc, self.si_ring, self.si_state, self.shade)
         self.last_idle = int(self.counters[C_IDLE_PS])
         self.counters[C_IDLE_PS] = 0
         return self.t - t0
@@ -158,11 +171,32 @@ class VisaRenderer:
         spec = extension.spec_table(float(self.mat[2]), float(self.mat[3]))
         return np.ascontiguousarray(coef), np.ascontiguousarray(vdir), spec
 
+    def restart_clock(self):
+        """Virtual time 0 with every unit idle (a distributed run keeps each
+        frame's times relative to its start)."""
+        self.t = 0
+        self.bank_ring[:] = 0
+        self.bank_last[:] = 0
+        self.si_ring[:] = 0
+        self.si_state[0] = 0
+
+    def hold_input(self):
+        """The input is busy until the current time (a reflectance-map load):
+        the SI takes its next parameter set no earlier."""
+        self.si_state[0] = max(int(self.si_state[0]), self.t)
+
     def end_frame(self) -> dict:
-        """Z-filter segment init, FC += 1, buffer swap; returns frame stats."""
+        """Pipeline drain, Z-filter segment init, FC += 1, buffer swap;
+        returns frame stats."""
+        # the last pixel leaves the RGB pipeline's stages (Figure 2) before
+        # the Z-filter, beside its last stage, is done with the frame
+        drain = self.rgb_stages * self.t_pix
+        self.t += drain
         init_entries = self.zf.end_frame()
         # the FCM segment is written one entry per pipeline clock
         self.t += init_entries * self.t_pix
+        # the next frame's parameter sets come after the swap: no SI run-ahead
+        self.si_state[0] = self.t
         self.fb.swap()
         c = self.counters
         st = {
@@ -176,6 +210,7 @@ class VisaRenderer:
             "fb_stall_s": int(c[C_STALL_PS]) * PS,
             "fcm_init_entries": init_entries,
             "fcm_init_s": init_entries * self.t_pix * PS,
+            "pipeline_drain_s": drain * PS,
             "rm_entries_loaded": self.rm_entries_loaded,
             "rm_cells_addressed": int(self.rm_touch.sum()),
         }

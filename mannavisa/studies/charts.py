@@ -330,3 +330,71 @@ def chart_envelope(rows: list[dict], path: Path):
     fig.tight_layout()
     atomic_write(path, lambda f: fig.savefig(f, format="png", dpi=80))
     plt.close(fig)
+
+
+# --- the sensitivity study ----------------------------------------------------
+
+def _fmt_figure(v, unit):
+    if unit == "x":
+        return f"{v:.3g}"
+    return fmt_rate(float(f"{v:.3g}"))
+
+
+def _fmt_const(key: str, v) -> str:
+    """A constant's value for a bar label: seconds in ns/us, rates in MHz."""
+    if isinstance(v, float) and (key.endswith(("t_pixel", "t_fb_write", "t_scanline", "t_triangle",
+                                               "t_zcompare", "link_latency", "batch_timeout"))):
+        return f"{v * 1e9:g} ns" if v < 1e-6 else f"{v * 1e6:g} \u00b5s"
+    if key.endswith("clock_hz"):
+        return f"{v / 1e6:g} MHz"
+    return f"{v:g}"
+
+
+def chart_tornado(path, label: str, unit: str, baseline: float, tornado: list[dict], band, paper=None,
+                  subtitle: str = ""):
+    """One bar per assumed constant, from the figure at its range's low end
+    to the figure at its high end (the other constants at their defaults),
+    largest swing on top; the baseline, the band over every point and the
+    paper's value as vertical lines."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from matplotlib.ticker import FuncFormatter
+
+    rows = list(reversed(tornado))
+    fig, ax = plt.subplots(figsize=(10, 0.42 * len(rows) + 2.4), dpi=100)
+    for i, r in enumerate(rows):
+        flo = baseline if r["figure_lo"] is None else r["figure_lo"]
+        fhi = baseline if r["figure_hi"] is None else r["figure_hi"]
+        for f, col in ((flo, "tab:blue"), (fhi, "tab:red")):
+            ax.barh(i, f - baseline, left=baseline, color=col, alpha=0.75, height=0.6)
+        left, right = sorted(((flo, r["lo"]), (fhi, r["hi"])), key=lambda t: t[0])
+        ax.annotate(_fmt_const(r["key"], left[1]), (min(left[0], baseline), i), xytext=(-4, 0),
+                    textcoords="offset points", ha="right", va="center", fontsize=7)
+        ax.annotate(_fmt_const(r["key"], right[1]), (max(right[0], baseline), i), xytext=(4, 0),
+                    textcoords="offset points", ha="left", va="center", fontsize=7)
+    ax.set_yticks(range(len(rows)))
+    ax.set_yticklabels([f"{r['key']} ({_fmt_const(r['key'], r['value'])})" for r in rows], fontsize=8)
+    ax.axvline(baseline, color="k", lw=1.0, label=f"baseline {_fmt_figure(baseline, unit)}")
+    lo, hi = band
+    if lo is not None:
+        ax.axvspan(lo, hi, color="0.85", zorder=0,
+                   label=f"band over every point {_fmt_figure(lo, unit)} .. {_fmt_figure(hi, unit)}")
+    if paper is not None:
+        ax.axvline(paper, color="goldenrod", ls="--", lw=1.4, label=f"paper {_fmt_figure(paper, unit)}")
+    from matplotlib.patches import Patch
+    handles, _ = ax.get_legend_handles_labels()
+    handles += [Patch(color="tab:blue", alpha=0.75, label="the constant at the low end of its range"),
+                Patch(color="tab:red", alpha=0.75, label="the constant at the high end")]
+    ax.xaxis.set_major_formatter(FuncFormatter(lambda y, _p: _fmt_figure(y, unit)))
+    xs = [baseline] + [x for x in (lo, hi, paper) if x is not None]
+    xs += [r[k] for r in rows for k in ("figure_lo", "figure_hi") if r[k] is not None]
+    span = (max(xs) - min(xs)) or abs(baseline) or 1.0
+    ax.set_xlim(min(xs) - 0.22 * span, max(xs) + 0.22 * span)
+    ax.set_xlabel(label if unit in label else f"{label} ({unit})")
+    ax.set_title(f"sensitivity: {label}\n{subtitle}", fontsize=10)
+    ax.grid(True, axis="x", alpha=0.3)
+    ax.legend(handles=handles, loc="lower right", fontsize=7, framealpha=0.9)
+    fig.tight_layout()
+    atomic_write(path, lambda f: fig.savefig(f, format="png"))
+    plt.close(fig)

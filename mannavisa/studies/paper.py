@@ -24,24 +24,29 @@ from manna.node import RM_HEADER, RM_WORD
 from network.host.transport import InprocTransport
 from network.model.topology import Topology
 from visa import paramset
+from visa.renderer import PS, VisaRenderer
 from visa.normal_shader import atan_table, normal_initializer, rm_address
 from visa.scanline import pixel_coordinate_calculator, scanline_initializer
 
 from ..config import load_config
 from ..system.driver import FrameDriver
 from ..system.run import run
+from . import bands
 
 # --- the paper's figures (the only numbers typed in) -------------------------
 PAPER_POLYGONS_PER_S = 520e3        # overall, MANNA -> VISA at 50 MB/s (sec. 2)
-PAPER_PARAMSETS_PER_S = 530e3       # "about 530,000 parameter sets per second"
+PAPER_PARAMSETS_PER_S = 530e3       # "about 530,000 parameter sets per second" (sec. 7)
 PAPER_LINK_BANDWIDTH = 50e6         # bytes/s per direction
 PAPER_PARAMSET_BYTES = 96           # 50e6 / 520e3
-PAPER_VISA_MAX = 2.4e6              # polygons/s at 15 pixels per polygon
-PAPER_FB_PIXELS_PER_S = 40e6        # even/odd interleave, 25 ns displacement
-PAPER_FCM_INIT_S = 0.1e-3           # Z-filter initialisation per frame
+PAPER_VISA_MAX = 2.4e6              # polygons/s at 15 pixels per polygon (sec. 2, 7)
+PAPER_FB_PIXELS_PER_S = 40e6        # even/odd interleave, 25 ns displacement (sec. 6)
+PAPER_FCM_INIT_S = 0.1e-3           # Z-filter initialisation per frame (sec. 5)
 PAPER_RM_ENTRIES = 180 * 180        # 32,400
-PAPER_S_SMALL, PAPER_S_LARGE = 10.0, 120.0   # 0.3 M and ~4 M shaded pixels
-PAPER_CLUSTERS, PAPER_CROSSBARS = 10, 16     # the 160-node MANNA
+PAPER_S_SMALL, PAPER_S_LARGE = 10.0, 120.0   # 0.3 M and ~4 M shaded pixels (sec. 4)
+PAPER_CLUSTERS, PAPER_CROSSBARS = 10, 16     # the paper's MANNA machine (sec. 2)
+#: the paper's qualitative claim: the link limits, VISA alone takes more than
+#: this many times the link-limited rate (2.4 M / 520 K = 4.6)
+CLAIM_FACTOR = 4.0
 
 # =============================================================================
 # the paper table
@@ -161,46 +166,79 @@ RM_LARGE_SETS = ["camera.eye=[0,0,2.4]", "display.width=2560", "display.height=2
 #     640x512 screen) in ~5000-pixel triangles.
 FB_LARGE_SETS = ["camera.eye=[0,0,1.6]", "scene.polygon_pixels=5000",
                  "display.width=640", "display.height=512"]
-#  160 nodes: configs/manna-160.toml on a ring around the viewer: the eye at
-#     the centre of the built-in torus (R = 1, r = 0.35, about the up axis),
-#     whose inner wall faces the eye in every horizontal direction, so 1, 2
-#     and 4 channels (mono, stereo, look-around) each get the same load;
-#     3-pixel triangles on 320x256 (the figure depends on the triangles per
-#     node, not on the display size).
+#  the paper's machine: configs/manna-paper.toml (100 nodes, 16 crossbars) on
+#     a ring around the viewer: the eye at the centre of the built-in torus
+#     (R = 1, r = 0.35, about the up axis), whose inner wall faces the eye in
+#     every horizontal direction, so 1, 2 and 4 channels (mono, stereo,
+#     look-around) each get the same load; 3-pixel triangles on 320x256 (the
+#     figure depends on the triangles per node, not on the display size).
 RING_SETS = ["scene.mesh=torus", "camera.eye=[0,0,0]", "camera.target=[0,0,-1]",
              "scene.polygon_pixels=3", "display.width=320", "display.height=256"]
 OUTPUTS = {1: "mono", 2: "stereo", 4: "look-around"}
+#: the stages each prediction's measurement passes through, whose assumed
+#: constants its band sweeps: the VISA-alone figures run the rendering
+#: processor only (MANNA's setup carries no time in the single-process
+#: driver); parameter sets per link-busy second, the network and the
+#: nodes' batching (link busy = bytes / bandwidth: MANNA's cycle counts move
+#: when messages are ready, not how long they hold a link; no back-pressure
+#: reaches the links from VISA).  study sensitivity sweeps every assumed
+#: constant against every figure.
+VISA_STAGE = "visa."
+LINK_STAGE = "system."
 
 
-def _run(cfg, frames):
-    return run(cfg, InprocTransport(), frames)
+def _run(cfg, frames, shade=True, mesh=None):
+    return run(cfg, InprocTransport(), frames, shade=shade, mesh=mesh)
 
 
-def measure_overall(frames: int = 2) -> dict:
-    cfg = _cfg(str(_configs_dir() / "mono.toml"), MONO_SETS)
-    stats, r = _run(cfg, frames)
+def run_figures(cfg: dict, frames: int, shade: bool = True, mesh=None) -> dict:
+    """The distributed emulation (run --embedded path): polygons/s, the
+    bottleneck and parameter sets per busy second of the busiest link."""
+    stats, r = _run(cfg, frames, shade, mesh)
     link = max(stats["links"], key=lambda l: l["utilization"])
     total = float(sum(stats["virtual_time_s"]))
     busy = link["utilization"] * total
     return {"polygons_per_s": stats["polygons_per_s"],
             "paramsets_per_link_s": stats["parameter_sets"] / busy if busy > 0 else 0.0,
-            "link": link["name"], "bottleneck": stats["bottleneck"],
-            "parameter_sets_per_frame": stats["parameter_sets"] / frames,
-            "switches": stats["switches"], "fates": triangle_fates(r), "frames": frames}
+            "link": link["name"], "bottleneck": stats["bottleneck"], "stats": stats, "run": r}
+
+
+def visa_rates(st: dict) -> dict:
+    """A VISA frame's rates: parameter sets and pixels written per second
+    of VISA time less the per-frame FCM init and pipeline drain."""
+    t = st["visa_time_s"] - st["fcm_init_s"] - st["pipeline_drain_s"]
+    return {"polygons_per_s": st["parameter_sets"] / t if t > 0 else 0.0,
+            "pixels_per_s": st["pixels_written"] / t if t > 0 else 0.0, "visa_time_s": t}
+
+
+def render_packed(cfg: dict, packed) -> dict:
+    """Frame stats of one VISA (timing only) rendering packed parameter sets."""
+    vr = VisaRenderer(cfg, shade=False)
+    vr.begin_frame()
+    vr.render(packed)
+    st = vr.end_frame()
+    st["visa_time_s"] = vr.t * PS
+    return st
+
+
+def measure_overall(frames: int = 2) -> dict:
+    cfg = _cfg(str(_configs_dir() / "mono.toml"), MONO_SETS)
+    o = run_figures(cfg, frames)
+    o.update({"parameter_sets_per_frame": o["stats"]["parameter_sets"] / frames,
+              "switches": o["stats"]["switches"], "fates": triangle_fates(o.pop("run")), "frames": frames})
+    return o
 
 
 def measure_visa(sets=(), config=None) -> dict:
     """The mono VISA alone on the default 15-pixel sphere (1280x1024)."""
     cfg = _cfg(config, list(sets))
     st, fields, gst, vr = render_once(cfg)
-    t = st["visa_time_s"] - st["fcm_init_s"]
     v = cfg["visa"]
-    t_pix = t - st["parameter_sets"] * float(v["t_triangle"]) - st["scanlines"] * float(v["t_scanline"])
-    return {"polygons_per_s": st["parameter_sets"] / t if t > 0 else 0.0,
-            "pixels_per_s": st["pixels_written"] / t_pix if t_pix > 0 else 0.0,
-            "stall_s": st["fb_stall_s"], "stall_cycles": st["fb_stall_s"] / float(v["t_pixel"]),
-            "visa_time_s": t, "fcm_init_s": st["fcm_init_s"], "stats": st, "cfg": cfg,
-            "fields": fields}
+    out = visa_rates(st)
+    out.update({"stall_s": st["fb_stall_s"], "stall_cycles": st["fb_stall_s"] / float(v["t_pixel"]),
+                "fcm_init_s": st["fcm_init_s"], "stats": st, "cfg": cfg, "fields": fields,
+                "packed": paramset.pack(fields, v["paramset_layout"])})
+    return out
 
 
 def measure_rm(sets) -> dict:
@@ -218,22 +256,58 @@ def measure_rm(sets) -> dict:
             "display": f"{cfg['display']['width']}x{cfg['display']['height']}"}
 
 
-def measure_160(channels: int, frames: int = 2, sets=RING_SETS) -> dict:
-    cfg = _cfg(str(_configs_dir() / "manna-160.toml"),
+def machine_topology(config: str) -> Topology:
+    """The crossbar network a machine config builds (as system.run does)."""
+    s = _cfg(str(_configs_dir() / config), [])["system"]
+    return Topology.build(s["topology"], int(s["manna_nodes"]), int(s["channels"]),
+                          nodes_per_cluster=int(s["nodes_per_cluster"]), grow=bool(s["grow_clusters"]))
+
+
+def measure_machine(channels: int, frames: int = 2, sets=RING_SETS, config="manna-paper.toml") -> dict:
+    cfg = _cfg(str(_configs_dir() / config),
                list(sets) + [f"system.output={OUTPUTS[channels]}", f"system.channels={channels}"])
     stats, r = _run(cfg, frames)
-    topo = r.topo
     return {"polygons_per_s": stats["polygons_per_s"], "bottleneck": stats["bottleneck"],
             "utilization": stats["utilization"], "switches": stats["switches"],
-            "crossbars": len(topo.switches),
-            "clusters": len(topo.switches) - (topo.ports - topo.nodes_per_cluster)
-            if topo.nodes_per_cluster else 0,
-            "nodes_per_cluster": topo.nodes_per_cluster, "describe": topo.describe(),
             "fates": triangle_fates(r),
             "per_channel": {c: v["parameter_sets"] for c, v in stats["per_frame"][-1]["channels"].items()}}
 
 
-def _row(name, emulator, paper, unit, note=""):
+# --- bands of the predictions ------------------------------------------------------
+
+def visa_band(sets, packed) -> tuple:
+    """The 15-px VISA figure over the rendering processor's assumed
+    constants (baseline, one-at-a-time ends, the two corners), re-rendering
+    the frame's parameter sets timing-only; returns (lo, hi, constants)."""
+    consts = [c for c in bands.assumed() if c.key.startswith(VISA_STAGE)]
+
+    def ev(point):
+        cfg = _cfg(None, list(sets) + bands.overrides(point, consts))
+        return visa_rates(render_packed(cfg, packed))["polygons_per_s"]
+    lo, hi = bands.sequential_band(consts, "polygons_per_s", ev)
+    return lo, hi, consts
+
+
+def link_band(config, sets, frames) -> tuple:
+    """Parameter sets per link-busy second over the network's and the
+    nodes' batching assumed constants; returns (lo, hi, constants)."""
+    consts = [c for c in bands.assumed() if c.key.startswith(LINK_STAGE)]
+    mesh = None
+
+    def ev(point):
+        nonlocal mesh
+        cfg = _cfg(config, list(sets) + bands.overrides(point, consts))
+        o = run_figures(cfg, frames, shade=False, mesh=mesh)
+        mesh = o["run"].mesh
+        return o["paramsets_per_link_s"]
+    lo, hi = bands.sequential_band(consts, "paramsets_per_link_s", ev)
+    return lo, hi, consts
+
+
+def _row(name, emulator, paper, unit, note="", role=None, calibrated=None, band=None):
+    """One table row.  A row with a paper value has a role: "calibration"
+    (`calibrated`: the constant set from this figure, and how) or
+    "prediction" (`band`: (lo, hi) over the assumed constants' ranges)."""
     if emulator is not None:
         emulator = float(emulator) if not isinstance(emulator, int) else emulator
         if isinstance(emulator, float) and not math.isfinite(emulator):
@@ -241,14 +315,27 @@ def _row(name, emulator, paper, unit, note=""):
     ratio = None
     if paper is not None and emulator is not None and paper != 0:
         ratio = emulator / paper
-    return {"name": name, "emulator": emulator, "paper": paper, "ratio": ratio, "unit": unit, "note": note}
+    r = {"name": name, "emulator": emulator, "paper": paper, "ratio": ratio, "unit": unit, "note": note}
+    if paper is not None:
+        if role not in ("calibration", "prediction"):
+            raise ValueError(f"{name}: a row with a paper value needs a role")
+        r["role"] = role
+        if role == "calibration":
+            r["calibrated"] = calibrated
+        else:
+            r["band_lo"], r["band_hi"] = (float(band[0]), float(band[1]))
+    return r
+
+
+def _swept(consts) -> str:
+    return ", ".join(c.key.split(".", 1)[1] for c in consts)
 
 
 def paper_rows(progress: bool = False) -> list[dict]:
     """Every row of `study paper`, measured now by running the models."""
     bar = None
     if progress:
-        bar = tqdm(total=9, desc="study paper", unit="run", leave=False)
+        bar = tqdm(total=11, desc="study paper", unit="run", leave=False)
 
     def tick(what):
         if bar is not None:
@@ -259,19 +346,39 @@ def paper_rows(progress: bool = False) -> list[dict]:
     # 1. overall throughput at 50 MB/s
     o = measure_overall()
     tick("overall")
+    lb_lo, lb_hi, lconsts = link_band(str(_configs_dir() / "mono.toml"), MONO_SETS, o["frames"])
+    tick("link band")
     rows.append(_row("overall throughput, 8 MANNA nodes -> 1 VISA at 50 MB/s", o["polygons_per_s"],
                      PAPER_POLYGONS_PER_S, "polygons/s",
                      f"configs/mono.toml, sphere 14 px, {o['parameter_sets_per_frame']:.0f} parameter sets/frame, "
-                     f"{o['frames']} frames, run --embedded path; bottleneck {o['bottleneck']}"))
+                     f"{o['frames']} frames, run --embedded path; bottleneck {o['bottleneck']}",
+                     role="calibration",
+                     calibrated="visa.paramset_layout: 96-byte parameter set = 50 MB/s / 520 K (sec. 2)"))
     rows.append(_row("parameter sets MANNA transfers per second", o["paramsets_per_link_s"],
                      PAPER_PARAMSETS_PER_S, "parameter sets/s",
-                     f"parameter sets / busy time of {o['link']} (96-byte parameter sets)"))
+                     f"parameter sets / busy time of {o['link']} (96-byte parameter sets, calibrated on "
+                     f"the 520 K: the paper's two figures imply 96.2 and 94.3 bytes); band over "
+                     f"{_swept(lconsts)}", role="prediction", band=(lb_lo, lb_hi)))
     # 2. VISA maximum
     v = measure_visa()
     tick("visa")
+    vb_lo, vb_hi, vconsts = visa_band([], v["packed"])
+    tick("visa band")
+    vst = v["stats"]
     rows.append(_row("VISA maximum, 15-pixel polygons", v["polygons_per_s"], PAPER_VISA_MAX, "polygons/s",
-                     f"default sphere 15 px 1280x1024, {v['stats']['parameter_sets']} parameter sets / "
-                     f"VISA time {v['visa_time_s'] * 1e3:.3f} ms (FCM init excluded)"))
+                     f"default sphere 15 px 1280x1024, {vst['parameter_sets']} parameter sets, "
+                     f"{vst['scanlines'] / vst['parameter_sets']:.2f} scanlines and "
+                     f"{vst['pixels_generated'] / vst['parameter_sets']:.2f} pixels each / VISA time "
+                     f"{v['visa_time_s'] * 1e3:.3f} ms (FCM init and drain excluded); band over "
+                     f"{_swept(vconsts)}", role="prediction", band=(vb_lo, vb_hi)))
+    # the SI and its FIFO (sec. 3.2): what the model makes of them
+    cfg0 = v["cfg"]
+    for label, sets in (("the SI free (si_clocks_per_scanline = 0)", ["visa.si_clocks_per_scanline=0"]),
+                        ("SI FIFO of 1 span", ["visa.si_fifo_depth=1"]),
+                        ("SI FIFO of 256 spans", ["visa.si_fifo_depth=256"])):
+        st = render_packed(_cfg(None, sets), v["packed"])
+        rows.append(_row(f"VISA 15-px polygons, {label}", visa_rates(st)["polygons_per_s"], None,
+                         "polygons/s", f"the same parameter sets, --set {' '.join(sets)}"))
     # 3. frame-buffer write bandwidth
     fb = measure_visa(FB_LARGE_SETS)
     fbp = measure_visa(FB_LARGE_SETS + ["visa.bank_sequence=plain"])
@@ -280,7 +387,9 @@ def paper_rows(progress: bool = False) -> list[dict]:
     rows.append(_row("frame-buffer writes, even/odd interleave, large polygons", fb["pixels_per_s"],
                      PAPER_FB_PIXELS_PER_S, "pixels/s",
                      f"sphere filling 640x512 in ~5000-px triangles: {fb['stats']['pixels_written']} pixels / "
-                     f"VISA time less triangle loads; stall {fb['stall_cycles']:.0f} cycles"))
+                     f"VISA time; stall {fb['stall_cycles']:.0f} cycles", role="calibration",
+                     calibrated="visa.t_fb_write: 25 ns, stated with the 40 M (sec. 6); visa.bank_busy: "
+                                "8 x 25 ns, derived from the 40 M with eight banks"))
     rows.append(_row("frame-buffer writes, plain A..H every line, large polygons", fbp["pixels_per_s"], None,
                      "pixels/s", f"stall {fbp['stall_cycles']:.0f} cycles of 20 ns"))
     rows.append(_row("15-px sphere pixel rate, even/odd", v["pixels_per_s"], None, "pixels/s",
@@ -292,12 +401,13 @@ def paper_rows(progress: bool = False) -> list[dict]:
                      int(round(vp["stall_cycles"] - v["stall_cycles"])), None, "cycles",
                      "20 ns pipeline cycles per frame lost to bank conflicts"))
     # 4. Z-filter initialisation (1280x1024, from the 15-px run)
-    cfg = v["cfg"]
     fcm = v["fcm_init_s"]
-    npix = int(cfg["display"]["width"]) * int(cfg["display"]["height"])
-    preload = npix * float(cfg["visa"]["t_pixel"])
+    npix = int(cfg0["display"]["width"]) * int(cfg0["display"]["height"])
+    preload = npix * float(cfg0["visa"]["t_pixel"])
     rows.append(_row("Z-filter init per frame, 8-bit FCM, 1280x1024", fcm * 1e3, PAPER_FCM_INIT_S * 1e3, "ms",
-                     f"{v['stats']['fcm_init_entries']} FCM entries (1/255 of the frame) at 20 ns"))
+                     f"{vst['fcm_init_entries']} FCM entries (1/255 of the frame) at 20 ns",
+                     role="calibration", calibrated="visa.t_pixel: 20 ns, derived from this 0.1 ms "
+                                                    "(0.1 ms / 5,140 entries = 19.5 ns)"))
     rows.append(_row("preloading the 24-bit z-memory instead", preload * 1e3, None, "ms",
                      f"{npix} words at the same 20 ns write rate"))
     rows.append(_row("z-memory preload / FCM init", preload / fcm if fcm else math.nan, None, "x", ""))
@@ -306,9 +416,13 @@ def paper_rows(progress: bool = False) -> list[dict]:
     tick("RM small")
     rl = measure_rm(RM_LARGE_SETS)
     tick("RM large")
-    for m, paper, what in ((rs, PAPER_S_SMALL, "0.3 M"), (rl, PAPER_S_LARGE, "~4 M")):
+    for m, paper, what, sets in ((rs, PAPER_S_SMALL, "0.3 M", RM_SMALL_SETS),
+                                 (rl, PAPER_S_LARGE, "~4 M", RM_LARGE_SETS)):
         rows.append(_row(f"RM speed-up S = Np/NE, {what} shaded pixels", m["S"], paper, "",
-                         f"Np = {m['np']} pixels shaded ({m['display']} sphere), NE = {m['ne']} entries computed"))
+                         f"Np = {m['np']} pixels shaded ({m['display']} sphere), NE = {m['ne']} entries computed",
+                         role="calibration",
+                         calibrated=f"the scene ({' '.join(s for s in sets if 'camera' in s or 'display' in s)}): "
+                                    f"the camera distance was chosen for Np = {paper:g} x 32,400 pixels"))
     for m, what in ((rs, "0.3 M"), (rl, "~4 M")):
         rows.append(_row(f"lazy RM: entries the frame addresses, {what} px", m["ne_lazy"], None, "entries",
                          f"of {m['ne']} in a full map: the cells the frame's {m['np']} pixels read "
@@ -316,46 +430,42 @@ def paper_rows(progress: bool = False) -> list[dict]:
         rows.append(_row(f"lazy RM: S = Np/NE_addressed, {what} px", m["S_lazy"], None, "",
                          f"RM link traffic {m['rm_link_bytes_lazy']} instead of {m['rm_link_bytes']} bytes/frame "
                          f"(addressed entries only: a presence bit per cell + 2 B per entry)"))
-    # 6. the 160-node machine
+    # 6. the paper's machine (configs/manna-paper.toml) and the larger variant
+    topo = machine_topology("manna-paper.toml")
+    built = "configs/manna-paper.toml: system.manna_nodes = 100, system.nodes_per_cluster = 10"
+    rows.append(_row("paper's machine: cluster crossbars", len(topo.clusters), PAPER_CLUSTERS, "crossbars",
+                     f"{topo.describe()}", role="calibration",
+                     calibrated=f"{built} (sec. 2's description: 10 clusters of 10 nodes, each cluster's "
+                                f"6 free links to 6 joining crossbars)"))
+    rows.append(_row("paper's machine: crossbars in all", len(topo.switches), PAPER_CROSSBARS, "crossbars",
+                     f"{len(topo.joining)} joining crossbars with "
+                     f"{sum(topo.ports - len(topo.neighbours(j)) for j in topo.joining)} free ports left "
+                     f"after the VISAs", role="calibration", calibrated=built))
+    t160 = machine_topology("manna-160.toml")
+    rows.append(_row("160 nodes (extrapolated wiring): cluster crossbars", len(t160.clusters), None, "crossbars",
+                     f"configs/manna-160.toml: {t160.describe()} (at 10 per cluster, 16 clusters would "
+                     f"fill every port of the joining crossbars, leaving none for a VISA)"))
+    rows.append(_row("160 nodes (extrapolated wiring): crossbars in all", len(t160.switches), None, "crossbars",
+                     "configs/manna-160.toml"))
     runs = {}
     for c in (1, 2, 4):
-        runs[c] = measure_160(c)
-        tick(f"160 nodes, {c} VISA")
-    t1 = runs[1]
-    # The paper's wiring (sec. 2): 10 clusters, each a 16x16 crossbar joining
-    # 10 computation units, its 6 free links to 6 more crossbars.  That holds
-    # 10 x 10 = 100 nodes (the scan's "160" is most likely "100"); the
-    # topology builder is run on exactly that description and counted.
-    paper_topo = Topology.clustered(100, 4)
-    n_top = len(paper_topo.switches) - 10
-    rows.append(_row("paper's cluster layout: cluster crossbars", len(paper_topo.switches) - n_top,
-                     PAPER_CLUSTERS, "crossbars",
-                     f"{paper_topo.describe()}: 10 clusters of 10 nodes, each cluster's 6 free links "
-                     f"to {n_top} joining crossbars"))
-    rows.append(_row("paper's cluster layout: crossbars in all", len(paper_topo.switches),
-                     PAPER_CROSSBARS, "crossbars",
-                     "the paper's 10 + 6 crossbars hold 100 nodes at 10 per cluster, with 36 free "
-                     "links on the joining crossbars for VISAs"))
-    rows.append(_row("160 nodes as configured: cluster crossbars", t1["clusters"], None, "crossbars",
-                     f"{t1['describe']} (160 nodes at 10 per cluster would fill every port of the "
-                     f"joining crossbars, leaving none for a VISA: clusters grow to "
-                     f"{t1['nodes_per_cluster']} nodes)"))
-    rows.append(_row("160 nodes as configured: crossbars in all", t1["crossbars"], None, "crossbars",
-                     "configs/manna-160.toml, the machine the 160-node runs below use"))
+        runs[c] = measure_machine(c)
+        tick(f"paper's machine, {c} VISA")
     for c in (1, 2, 4):
         m = runs[c]
-        rows.append(_row(f"160 nodes -> {c} VISA ({OUTPUTS[c]}) aggregate", m["polygons_per_s"],
-                         c * PAPER_POLYGONS_PER_S, "polygons/s",
-                         f"torus ring around the eye, {sum(m['per_channel'].values())} parameter sets/frame "
-                         f"({', '.join(str(x) for x in m['per_channel'].values())}); bottleneck "
+        rows.append(_row(f"paper's machine -> {c} VISA ({OUTPUTS[c]}) aggregate", m["polygons_per_s"],
+                         None, "polygons/s",
+                         f"100 nodes, torus ring around the eye, {sum(m['per_channel'].values())} parameter "
+                         f"sets/frame ({', '.join(str(x) for x in m['per_channel'].values())}); bottleneck "
                          f"{m['bottleneck']}, link {m['utilization']['link']:.0%}, "
-                         f"manna {m['utilization']['manna']:.0%}"))
+                         f"manna {m['utilization']['manna']:.0%} (the paper states no figure: only that "
+                         f"up to four VISA attach easily)"))
     # 7. model no more than a scene needs
     for c in (1, 4):
         m = runs[c]
-        rows.append(_row(f"160 nodes -> {c} VISA: switches simulated", m["switches"]["simulated"], None,
+        rows.append(_row(f"paper's machine -> {c} VISA: switches simulated", m["switches"]["simulated"], None,
                          "crossbars", f"of {m['switches']['total']} built: switches no route crosses are not simulated"))
-    for label, f in (("mono run", o["fates"]), ("160 nodes -> 4 VISA", runs[4]["fates"])):
+    for label, f in (("mono run", o["fates"]), ("paper's machine -> 4 VISA", runs[4]["fates"])):
         rows.append(_row(f"{label}: triangles that never cross a link", f["never_sent"], None, "triangles",
                          f"of {f['triangles']}: culled in every channel {f['culled_everywhere']}, outside "
                          f"every channel {f['outside_everywhere']}, no pixel {f['empty']}"))
@@ -385,15 +495,27 @@ def _fmt_value(v, unit):
     return f"{v:.4g}"
 
 
+def _role(r) -> str:
+    if r.get("role") == "prediction":
+        return "prediction " + _fmt_value(r["band_lo"], r["unit"]) + " .. " + _fmt_value(r["band_hi"], r["unit"])
+    return r.get("role", "")
+
+
 def format_table(rows: list[dict]) -> str:
-    head = ["figure", "emulator", "paper", "ratio", "unit"]
+    head = ["figure", "emulator", "paper", "ratio", "unit", "role (prediction: band)"]
     body = []
     for r in rows:
         body.append([r["name"], _fmt_value(r["emulator"], r["unit"]), _fmt_value(r["paper"], r["unit"]),
-                     "" if r["ratio"] is None else f"{r['ratio']:.3f}", r["unit"]])
+                     "" if r["ratio"] is None else f"{r['ratio']:.3f}", r["unit"], _role(r)])
     w = [max(len(h), *(len(b[i]) for b in body)) for i, h in enumerate(head)]
     right = {1, 2, 3}
     fmt = lambda cells: "  ".join(c.rjust(w[i]) if i in right else c.ljust(w[i]) for i, c in enumerate(cells)).rstrip()
     lines = [fmt(head), fmt(["-" * x for x in w])] + [fmt(b) for b in body]
-    return "\n".join(lines) + "\n\nnotes (row: how it was measured)\n" + "\n".join(
-        f"  {i + 1:>2}. {r['note']}" for i, r in enumerate(rows) if r.get("note"))
+    notes = []
+    for i, r in enumerate(rows):
+        text = r.get("note", "")
+        if r.get("role") == "calibration":
+            text = (text + "; " if text else "") + "calibrates " + r["calibrated"]
+        if text:
+            notes.append(f"  {i + 1:>2}. {text}")
+    return "\n".join(lines) + "\n\nnotes (row: how it was measured)\n" + "\n".join(notes)

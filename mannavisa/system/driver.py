@@ -47,19 +47,21 @@ class FrameDriver:
     lazy: compute only the map cells a frame's triangles can address
         (None: visa.rm_lazy, for the reflectance-map method only).
     coverage: also return each frame's written-pixel mask.
+    shade: False for timing only (no colour, no reflectance maps: every
+        count and virtual time is the same, the image is background).
     """
 
     def __init__(self, cfg: dict, mesh=None, channels: int | None = None, rm: str = "always",
-                 lazy: bool | None = None, coverage: bool = False):
+                 lazy: bool | None = None, coverage: bool = False, shade: bool = True):
         self.cfg = cfg
         self.scene = RunScene(cfg, mesh)
         self.mesh = self.scene.mesh
         self.chans = self.scene.chans[:channels]
-        self.visas = {c.name: VisaRenderer(cfg, self.scene.lightings[c.name]) for c in self.chans}
+        self.visas = {c.name: VisaRenderer(cfg, self.scene.lightings[c.name], shade) for c in self.chans}
         self.rmc = self.scene.rm_caches()
         method = METHODS[cfg["visa"]["shading"]]
-        self.load_maps = rm == "always" or method.uses_rm
-        self.lazy = bool(cfg["visa"]["rm_lazy"] if lazy is None else lazy) and method.uses_rm
+        self.load_maps = shade and (rm == "always" or method.uses_rm)
+        self.lazy = bool(cfg["visa"]["rm_lazy"] if lazy is None else lazy) and method.uses_rm and shade
         self.coverage = coverage
 
     def frame(self, f: int) -> list[ChannelFrame]:

@@ -20,13 +20,14 @@ import math
 import os
 import signal
 import time
+import weakref
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import numpy as np
 from tqdm import tqdm
 
-from manna.node import MannaNode, split_faces
+from manna.node import MannaNode, node_share, split_faces
 from network.errors import WireError
 from network.host.wire import (MAX_ENVELOPE_BYTES, decode_envelope, encode_envelope, pack_array,
                                unpack_array)
@@ -134,16 +135,35 @@ def placement(n_nodes: int, n_chan: int, size: int):
 
 IDLE_SLEEP_S = 0.0002       # polling interval of a rank waiting for the others
 
+#: id(mesh) -> (the mesh, {(nodes, node): node_share}): the runs of a study
+#: that share one mesh object (Run(mesh=...)) split it once; the entry goes
+#: with the mesh
+_SHARES: dict = {}
+
+
+def _node_share(mesh, n_nodes: int, k: int, faces):
+    ent = _SHARES.get(id(mesh))
+    if ent is None or ent[0]() is not mesh:
+        ent = _SHARES[id(mesh)] = (weakref.ref(mesh), {})
+        weakref.finalize(mesh, _SHARES.pop, id(mesh), None)
+    per = ent[1]
+    if (n_nodes, k) not in per:
+        per[(n_nodes, k)] = node_share(mesh, faces)
+    return per[(n_nodes, k)]
+
 
 class Run:
-    def __init__(self, cfg: dict, transport):
+    """shade False: timing only (the VISAs compute no colour; studies that
+    need no image).  mesh: the scene's mesh, if already loaded."""
+
+    def __init__(self, cfg: dict, transport, shade: bool = True, mesh=None):
         if cfg["visa"]["rm_lazy"]:
             raise ConfigError("visa.rm_lazy: only `mannavisa render` computes lazy maps; a "
                               "distributed run computes each frame's map one frame ahead, "
                               "before the frame's triangles are known")
         self.cfg, self.tp = cfg, transport
         self.rank, self.size = transport.rank, transport.size
-        self.scene = RunScene(cfg)
+        self.scene = RunScene(cfg, mesh)
         self.mesh = self.scene.mesh
         self.chans = self.scene.chans
         self.names = self.scene.names
@@ -152,12 +172,15 @@ class Run:
         self.n_nodes = int(sysc["manna_nodes"])
         self.node_rank, self.visa_rank = placement(self.n_nodes, len(self.chans), self.size)
         ranges = split_faces(len(self.mesh.faces), self.n_nodes)
-        self.nodes = {k: MannaNode(k, ranges[k], self.mesh, cfg)
+        self.nodes = {k: MannaNode(k, ranges[k], self.mesh, cfg,
+                                   _node_share(self.mesh, self.n_nodes, k, ranges[k]) if mesh is not None else None)
                       for k in range(self.n_nodes) if self.node_rank[k] == self.rank}
-        self.visas = {c: VisaNode(c, self.chans[c].name, cfg, self.lightings[self.chans[c].name])
+        self.visas = {c: VisaNode(c, self.chans[c].name, cfg, self.lightings[self.chans[c].name], shade)
                       for c in range(len(self.chans)) if self.visa_rank[c] == self.rank}
         self.rm = self.scene.rm_caches()
-        self.topo = Topology.build(sysc["topology"], self.n_nodes, len(self.chans))
+        self.topo = Topology.build(sysc["topology"], self.n_nodes, len(self.chans),
+                                   nodes_per_cluster=int(sysc["nodes_per_cluster"]),
+                                   grow=bool(sysc["grow_clusters"]))
         self.net = NetworkModel(self.topo, float(sysc["link_bandwidth"]), float(sysc["link_latency"]))
         self.layout = cfg["visa"]["paramset_layout"]
         self.rm_size = int(cfg["visa"]["rm_size"])
@@ -540,9 +563,11 @@ class Run:
         }
 
 
-def run(cfg: dict, transport, frames: int = 1, out_dir=None, progress: bool = False):
-    """Run `frames` frames; returns (stats, Run) on rank 0, (None, Run) elsewhere."""
-    r = Run(cfg, transport)
+def run(cfg: dict, transport, frames: int = 1, out_dir=None, progress: bool = False,
+        shade: bool = True, mesh=None):
+    """Run `frames` frames; returns (stats, Run) on rank 0, (None, Run)
+    elsewhere.  shade, mesh: as for Run."""
+    r = Run(cfg, transport, shade, mesh)
     r.frames_total = frames
     it = range(frames)
     if progress and transport.rank == 0:

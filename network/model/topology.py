@@ -76,6 +76,8 @@ class Topology:
         self.nodes: list[str] = []
         self.visas: list[str] = []
         self.nodes_per_cluster: int | None = None
+        self.clusters: list[str] = []     # clustered: the cluster crossbars
+        self.joining: list[str] = []      # clustered: the crossbars joining them
         # vertex -> neighbours in port order (switch) / the one neighbour
         self._nbrs: dict[str, list[str]] = {}
         # (switch, neighbour) -> port number on that switch
@@ -186,6 +188,7 @@ class Topology:
         t.nodes_per_cluster = k
         clusters = [t.add_switch(f"xbar{c}") for c in range(n_cl)]
         tops = [t.add_switch(f"xbar{n_cl + u}") for u in range(n_up)]
+        t.clusters, t.joining = clusters, tops
         # Nodes first so they take ports 0..k-1, then uplinks (ports k..).
         for i in range(n_nodes):
             t.connect(t.add_endpoint(f"manna{i}"), clusters[i // k])
@@ -198,17 +201,19 @@ class Topology:
 
     @classmethod
     def build(cls, kind: str, n_nodes: int, n_visa: int, ports: int = PAPER_PORTS,
-              nodes_per_cluster: int = PAPER_NODES_PER_CLUSTER) -> "Topology":
-        """``kind`` in single/clustered/auto (auto: single if it fits)."""
+              nodes_per_cluster: int = PAPER_NODES_PER_CLUSTER, grow: bool = True) -> "Topology":
+        """``kind`` in single/clustered/auto (auto: single if it fits);
+        clustered: ``nodes_per_cluster`` and ``grow`` as in ``clustered``
+        (grow False: exactly that layout, or TopologyError)."""
         if kind == "single":
             return cls.single(n_nodes, n_visa, ports)
         if kind == "clustered":
-            return cls.clustered(n_nodes, n_visa, nodes_per_cluster, ports)
+            return cls.clustered(n_nodes, n_visa, nodes_per_cluster, ports, grow)
         if kind == "auto":
             _check_counts(n_nodes, n_visa)
             if n_nodes + n_visa <= ports:
                 return cls.single(n_nodes, n_visa, ports)
-            return cls.clustered(n_nodes, n_visa, nodes_per_cluster, ports)
+            return cls.clustered(n_nodes, n_visa, nodes_per_cluster, ports, grow)
         raise TopologyError(f"topology: unknown kind {kind!r} (expected one of {', '.join(KINDS)})")
 
     # ------------------------------------------------------------- queries
@@ -300,7 +305,8 @@ class Topology:
         s = (f"{self.kind} topology: {len(self.switches)} crossbars x {self.ports} ports, "
              f"{len(self.nodes)} MANNA nodes, {len(self.visas)} VISA")
         if self.nodes_per_cluster:
-            s += f", {self.nodes_per_cluster} nodes per cluster"
+            s += (f", {self.nodes_per_cluster} nodes per cluster: {len(self.clusters)} cluster crossbars, "
+                  f"{len(self.joining)} joining crossbars, the VISAs on free ports of the joining ones")
         return s
 
     def __repr__(self) -> str:

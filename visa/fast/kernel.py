@@ -5,18 +5,30 @@ shading mode is a branch of the one loop (visa.shading); the stage order
 inside it is the hardware's: PCC z, Z-filter, RGB pipeline, HLS->RGB
 table, frame-buffer bank write.
 
-Timing model (integer picoseconds, so every figure is exact and repeats):
-    t = max(t, gate)                    a batch starts when it has arrived
-    t += t_triangle                     per parameter set (register load)
-    t += t_scanline                     per scanline (SI, behind the FIFO)
-    t += t_pixel                        per pixel the PCC generates (20 ns:
-                                        50 MHz pipeline clock)
+Timing model (integer picoseconds, so every figure is exact and repeats;
+sec. 3.2, 5, 6; every constant's provenance: docs/models.md):
+    XYZ pipeline, two units with a FIFO between them (sec. 3.2):
+    SI   per parameter set: waits for its batch (gate), then t_triangle
+         (swap of the double-buffered initialising registers); per
+         scanline: t_si (Algorithm 1's four steps, si_clocks_per_scanline
+         x t_pixel); a span with pixels then enters the FIFO, waiting for
+         a free entry (si_fifo_depth entries; one frees when the PCC takes
+         it);
+    PCC  takes the next span when it has one and is done with the last
+         (+ t_scanline), then t_pixel per pixel (20 ns: 50 MHz clock);
+    Z-filter: a pixel whose FCM entry equals FC needs the z-memory read
+         and comparison, + t_zcompare; a stale entry takes the fast FC
+         path (sec. 5);
     a visible pixel's write waits for the image bus, which takes one write
-    per t_fb_write (25 ns: 40 M pixels/s, sec. 6);
-    a visible pixel's write goes to its bank's controller, which holds up
-    to D writes (in service + queued, [visa] bank_fifo); each write keeps
-    the bank busy t_bank = 8 x t_fb_write (8 banks, 25 ns displacement =
-    200 ns); a write to a full controller stalls the pipeline.
+    per t_fb_write (25 ns: 40 M pixels/s, sec. 6), then goes to its bank's
+    controller, which holds up to D writes (in service + queued, [visa]
+    bank_fifo); each write keeps the bank busy t_bank = 8 x t_fb_write
+    (8 banks, 25 ns displacement = 200 ns); a write to a full controller
+    stalls the pipeline (the PCC and everything behind it; the SI runs on
+    until the FIFO is full).
+    The VISA clock t is the PCC's (the write stage's, one fixed latency
+    behind it); the RGB pipeline's 20-stage drain is charged once per frame
+    (visa.renderer end_frame).
 """
 from __future__ import annotations
 
@@ -64,7 +76,8 @@ def render_batch(ctrl, y0a, n1a, n2a, xrefa, xla, xra, xma, dxlua, dxrua, dxlla,
                  rms, atan_tab, rm_size, atan_bits, hls,
                  side, lights, lcols, mat, local_viewer, hues, sats, coef, vdir, spec,
                  bank_plain, t_tri, t_scan, t_pix, t_fbw, t_bank, bank_ring, bank_head, bank_last,
-                 t_now, counters, rm_touch, zn_k, gate, runs, centre_hi):
+                 t_now, counters, rm_touch, zn_k, gate, runs, centre_hi,
+                 t_si, t_zc, si_ring, si_state, shade):
     """Render parameter sets [0, len(ctrl)); returns the VISA time (ps).
 
     Per mode: rms, atan_tab, rm_touch, zn_k, runs (reflectance map); side
@@ -72,8 +85,15 @@ def render_batch(ctrl, y0a, n1a, n2a, xrefa, xla, xra, xma, dxlua, dxrua, dxlla,
     2, 6) s3.28 coefficients), vdir (polar angle: (N, 3) view vectors) and
     spec (both).  Arrays a batch's modes do not read may be empty stand-ins.
     gate[k]: arrival (ps) of the batch whose first parameter set is k, or
-    -1; waiting for it is counted in counters[C_IDLE_PS]."""
-    t = t_now
+    -1; waiting for it is counted in counters[C_IDLE_PS].
+    si_ring: when the PCC took each FIFO entry (ps), si_state: [SI clock,
+    ring head], both carried across calls.  shade False: timing only (the
+    RGB pipeline's colour and the frame-buffer colour write are skipped;
+    visibility, counters and every time are the same)."""
+    t = t_now                # the PCC's clock
+    si_t = si_state[0]       # the SI's clock
+    si_hd = si_state[1]
+    fifo_n = si_ring.shape[0]
     # cell cache of the two angles: (sign, cell, key run [lo, hi)); valid
     # across pixels, spans and triangles, as it depends on a / zn alone
     atan_flat = atan_tab.reshape(-1)
@@ -111,10 +131,12 @@ def render_batch(ctrl, y0a, n1a, n2a, xrefa, xla, xra, xma, dxlua, dxrua, dxlla,
         mode, rmi, half, coloured, long_left, ztest, zwrite, rgbwrite = ctrl_bits(ctrl[k])
         col = colour[k]
         g = gate[k]
-        if g > t:            # the batch has not arrived yet
+        if g > t:            # the batch has not arrived yet: the PCC has nothing
             counters[C_IDLE_PS] += g - t
             t = g
-        t += t_tri
+        if g > si_t:
+            si_t = g
+        si_t += t_tri        # SI: the initialising registers swap
         xl = xla[k]
         xr = xra[k]
         dxl = dxlua[k]
@@ -142,9 +164,19 @@ def render_batch(ctrl, y0a, n1a, n2a, xrefa, xla, xra, xma, dxlua, dxrua, dxlla,
                 xl, xr, dxl, dxr = lower_part_edges(long_left, xl, xr, dxl, dxr, xma[k], dxrla[k], dxlla[k])
             for _ in range(count):
                 a, b = span_ends(xl, xr, row, width, height)
-                t += t_scan
+                si_t += t_si         # SI: Algorithm 1's four steps
                 c_scan += 1
                 if a < b:
+                    # the span waits for a free FIFO entry, the PCC for the span
+                    if si_ring[si_hd] > si_t:
+                        si_t = si_ring[si_hd]
+                    if si_t > t:
+                        t = si_t
+                    si_ring[si_hd] = t
+                    si_hd += 1
+                    if si_hd == fifo_n:
+                        si_hd = 0
+                    t += t_scan
                     # step 3 of Algorithms 1/2: start values at x = a
                     d0 = a - xref
                     z = zm + d0 * dzdx
@@ -170,119 +202,121 @@ def render_batch(ctrl, y0a, n1a, n2a, xrefa, xla, xra, xma, dxlua, dxrua, dxlla,
                                 c_zskip += 1
                             else:
                                 c_zcmp += 1
+                                t += t_zc        # z-memory read and compare
                                 if zi >= zmem[p]:
                                     visible = False
                         if visible:
                             if zwrite:
                                 zmem[p] = zi
                                 fcm[p] = fc
-                            if mode == MODE_RM:
-                                xn = path16(v0)
-                                yn = path16(v1)
-                                zn = path16(v2)
-                                # rim clamp: the larger quotient stays within
-                                # the edge cell, keeping the ratio xn : yn
-                                ax = xn if xn >= 0 else -xn
-                                ay = yn if yn >= 0 else -yn
-                                zlo = ((ax if ax > ay else ay) * zn_k) >> 16
-                                if zlo < ZN_MIN:
-                                    zlo = ZN_MIN
-                                if zn < zlo:
-                                    zn = zlo
-                                # the two angles' cache checks stay written out: as one
-                                # inline function passing the cache state they cost 1.6x
-                                sg = 1 if xn < 0 else 0
-                                if not (sg == s1c and (lo1 < 0 or at_least(ax, zn, lo1, atan_bits))
-                                        and (hi1 >= nkeys or not at_least(ax, zn, hi1, atan_bits))):
-                                    p1c, lo1, hi1 = cell_miss(ax, zn, atan_flat, atan_bits, runs,
-                                                              centre_hi, centre)
-                                    s1c = sg
-                                i1 = rm_size - 1 - p1c if sg else p1c
-                                sg = 1 if yn < 0 else 0
-                                if not (sg == s2c and (lo2 < 0 or at_least(ay, zn, lo2, atan_bits))
-                                        and (hi2 >= nkeys or not at_least(ay, zn, hi2, atan_bits))):
-                                    p2c, lo2, hi2 = cell_miss(ay, zn, atan_flat, atan_bits, runs,
-                                                              centre_hi, centre)
-                                    s2c = sg
-                                i2 = rm_size - 1 - p2c if sg else p2c
-                                rm_touch[i2, i1] = 1     # cells a lazy RM must fill
-                                if coloured:
-                                    cr = hls[col, min(rms[rmi, i2, i1], RM_ONE), 0]
-                                    cg = hls[col, min(rms[rmi + 1, i2, i1], RM_ONE), 1]
-                                    cb = hls[col, min(rms[rmi + 2, i2, i1], RM_ONE), 2]
+                            if shade:
+                                if mode == MODE_RM:
+                                    xn = path16(v0)
+                                    yn = path16(v1)
+                                    zn = path16(v2)
+                                    # rim clamp: the larger quotient stays within
+                                    # the edge cell, keeping the ratio xn : yn
+                                    ax = xn if xn >= 0 else -xn
+                                    ay = yn if yn >= 0 else -yn
+                                    zlo = ((ax if ax > ay else ay) * zn_k) >> 16
+                                    if zlo < ZN_MIN:
+                                        zlo = ZN_MIN
+                                    if zn < zlo:
+                                        zn = zlo
+                                    # the two angles' cache checks stay written out: as one
+                                    # inline function passing the cache state they cost 1.6x
+                                    sg = 1 if xn < 0 else 0
+                                    if not (sg == s1c and (lo1 < 0 or at_least(ax, zn, lo1, atan_bits))
+                                            and (hi1 >= nkeys or not at_least(ax, zn, hi1, atan_bits))):
+                                        p1c, lo1, hi1 = cell_miss(ax, zn, atan_flat, atan_bits, runs,
+                                                                  centre_hi, centre)
+                                        s1c = sg
+                                    i1 = rm_size - 1 - p1c if sg else p1c
+                                    sg = 1 if yn < 0 else 0
+                                    if not (sg == s2c and (lo2 < 0 or at_least(ay, zn, lo2, atan_bits))
+                                            and (hi2 >= nkeys or not at_least(ay, zn, hi2, atan_bits))):
+                                        p2c, lo2, hi2 = cell_miss(ay, zn, atan_flat, atan_bits, runs,
+                                                                  centre_hi, centre)
+                                        s2c = sg
+                                    i2 = rm_size - 1 - p2c if sg else p2c
+                                    rm_touch[i2, i1] = 1     # cells a lazy RM must fill
+                                    if coloured:
+                                        cr = hls[col, min(rms[rmi, i2, i1], RM_ONE), 0]
+                                        cg = hls[col, min(rms[rmi + 1, i2, i1], RM_ONE), 1]
+                                        cb = hls[col, min(rms[rmi + 2, i2, i1], RM_ONE), 2]
+                                    else:
+                                        lv = min(rms[rmi, i2, i1], RM_ONE)   # 12-bit entries
+                                        cr = hls[col, lv, 0]
+                                        cg = hls[col, lv, 1]
+                                        cb = hls[col, lv, 2]
+                                elif mode == MODE_GOURAUD:
+                                    for ch in range(3):
+                                        acc = v0 if ch == 0 else (v1 if ch == 1 else v2)
+                                        lv = (acc + (1 << (G_SHIFT - 1))) >> G_SHIFT
+                                        if lv < 0:
+                                            lv = 0
+                                        elif lv > RM_ONE:
+                                            lv = RM_ONE
+                                        rgb[ch] = hls[col, lv, ch]
+                                    cr, cg, cb = rgb[0], rgb[1], rgb[2]
+                                elif mode == MODE_PHONG:
+                                    phong_pixel(x + 0.5, row + 0.5, side[k], lights, lcols, mat,
+                                                local_viewer, hues[k], sats[k], rgb)
+                                    cr, cg, cb = rgb[0], rgb[1], rgb[2]
                                 else:
-                                    lv = min(rms[rmi, i2, i1], RM_ONE)   # 12-bit entries
-                                    cr = hls[col, lv, 0]
-                                    cg = hls[col, lv, 1]
-                                    cb = hls[col, lv, 2]
-                            elif mode == MODE_GOURAUD:
-                                for ch in range(3):
-                                    acc = v0 if ch == 0 else (v1 if ch == 1 else v2)
-                                    lv = (acc + (1 << (G_SHIFT - 1))) >> G_SHIFT
-                                    if lv < 0:
-                                        lv = 0
-                                    elif lv > RM_ONE:
-                                        lv = RM_ONE
-                                    rgb[ch] = hls[col, lv, ch]
-                                cr, cg, cb = rgb[0], rgb[1], rgb[2]
-                            elif mode == MODE_PHONG:
-                                phong_pixel(x + 0.5, row + 0.5, side[k], lights, lcols, mat,
-                                            local_viewer, hues[k], sats[k], rgb)
-                                cr, cg, cb = rgb[0], rgb[1], rgb[2]
-                            else:
-                                # modes 3 and 4: the lighting model per pixel,
-                                # a 12-bit lightness through the HLS->RGB table
-                                lum[0] = ka
-                                lum[1] = ka
-                                lum[2] = ka
-                                if fast_phong:
-                                    # the per-pixel forward differences, caught up
-                                    # here: the same additions as at every pixel,
-                                    # kept off the other modes' pixels
-                                    while fp_x < x:
-                                        for l in range(ncoef):
-                                            for q in range(2):
-                                                pf[l, q] += pdf[l, q]
-                                                pdf[l, q] += 2 * coef[k, l, q, 3]
-                                        fp_x += 1
-                                    for l in range(nl):
-                                        dv = pf[l, 0]
-                                        tl = 0.0
-                                        if dv > 0:
-                                            tl = dgain * dv * fscale + spec_lookup(pf[l, 1], spec)
-                                        for ch in range(3):
-                                            lum[ch] += tl * lcols[l, ch]
-                                else:
-                                    th = path16(v0) * pscale
-                                    ph = path16(v1) * pscale
-                                    st_ = math.sin(th)
-                                    nx = st_ * math.sin(ph)
-                                    ny = math.cos(th)
-                                    nz = st_ * math.cos(ph)
-                                    for l in range(nl):
-                                        dx, dy, dz = lights[l, 0], lights[l, 1], lights[l, 2]
-                                        ndl = nx * dx + ny * dy + nz * dz
-                                        if ndl > 0.0:
-                                            rv = ((2.0 * ndl * nx - dx) * vx + (2.0 * ndl * ny - dy) * vy
-                                                  + (2.0 * ndl * nz - dz) * vz)
-                                            tl = kd * ndl
-                                            if rv > 0.0:
-                                                ri = int(math.floor(rv * (1 << FP_FRAC) + 0.5))
-                                                tl += spec_lookup(ri, spec)
+                                    # modes 3 and 4: the lighting model per pixel,
+                                    # a 12-bit lightness through the HLS->RGB table
+                                    lum[0] = ka
+                                    lum[1] = ka
+                                    lum[2] = ka
+                                    if fast_phong:
+                                        # the per-pixel forward differences, caught up
+                                        # here: the same additions as at every pixel,
+                                        # kept off the other modes' pixels
+                                        while fp_x < x:
+                                            for l in range(ncoef):
+                                                for q in range(2):
+                                                    pf[l, q] += pdf[l, q]
+                                                    pdf[l, q] += 2 * coef[k, l, q, 3]
+                                            fp_x += 1
+                                        for l in range(nl):
+                                            dv = pf[l, 0]
+                                            tl = 0.0
+                                            if dv > 0:
+                                                tl = dgain * dv * fscale + spec_lookup(pf[l, 1], spec)
                                             for ch in range(3):
                                                 lum[ch] += tl * lcols[l, ch]
-                                if coloured:
-                                    for ch in range(3):
-                                        rgb[ch] = hls[col, lightness12(lum[ch]), ch]
-                                else:
-                                    lv = lightness12(lum[0])
-                                    for ch in range(3):
-                                        rgb[ch] = hls[col, lv, ch]
-                                cr, cg, cb = rgb[0], rgb[1], rgb[2]
-                            if rgbwrite:
-                                color[half, p, 0] = cr
-                                color[half, p, 1] = cg
-                                color[half, p, 2] = cb
+                                    else:
+                                        th = path16(v0) * pscale
+                                        ph = path16(v1) * pscale
+                                        st_ = math.sin(th)
+                                        nx = st_ * math.sin(ph)
+                                        ny = math.cos(th)
+                                        nz = st_ * math.cos(ph)
+                                        for l in range(nl):
+                                            dx, dy, dz = lights[l, 0], lights[l, 1], lights[l, 2]
+                                            ndl = nx * dx + ny * dy + nz * dz
+                                            if ndl > 0.0:
+                                                rv = ((2.0 * ndl * nx - dx) * vx + (2.0 * ndl * ny - dy) * vy
+                                                      + (2.0 * ndl * nz - dz) * vz)
+                                                tl = kd * ndl
+                                                if rv > 0.0:
+                                                    ri = int(math.floor(rv * (1 << FP_FRAC) + 0.5))
+                                                    tl += spec_lookup(ri, spec)
+                                                for ch in range(3):
+                                                    lum[ch] += tl * lcols[l, ch]
+                                    if coloured:
+                                        for ch in range(3):
+                                            rgb[ch] = hls[col, lightness12(lum[ch]), ch]
+                                    else:
+                                        lv = lightness12(lum[0])
+                                        for ch in range(3):
+                                            rgb[ch] = hls[col, lv, ch]
+                                    cr, cg, cb = rgb[0], rgb[1], rgb[2]
+                                if rgbwrite:
+                                    color[half, p, 0] = cr
+                                    color[half, p, 1] = cg
+                                    color[half, p, 2] = cb
                             t, stall = bank_write(x, row, t, bank_plain, t_fbw, t_bank,
                                                   bank_ring, bank_head, bank_last)
                             c_stall += stall
@@ -315,4 +349,6 @@ def render_batch(ctrl, y0a, n1a, n2a, xrefa, xla, xra, xma, dxlua, dxrua, dxlla,
     counters[C_HIDDEN] += c_hid
     counters[C_SCANLINES] += c_scan
     counters[C_STALL_PS] += c_stall
+    si_state[0] = si_t
+    si_state[1] = si_hd
     return t

@@ -1,0 +1,225 @@
+"""``mannavisa study sensitivity CONFIG --out DIR [--samples N] [--seed S]``:
+how far the assumed constants (docs/models.md; ``study constants``) move
+the figures the models predict.
+
+Points (studies.bands): the baseline, each assumed constant of the timing
+model at the ends of its plausible range one at a time, N seeded joint
+samples, then per figure the two corners the one-at-a-time ends point
+to.  Each point runs CONFIG twice, timing only: the distributed emulation
+(the ``run --embedded`` path: overall polygons/s, the bottleneck,
+parameter sets per busy second of the busiest link) and its first channel's
+VISA alone on frame 0 (the single-process driver: VISA polygons/s, as
+``study paper``'s 15-pixel row measures it).  The points run in a
+process pool (studies.pool) with a progress bar.
+
+Timing only: no figure here needs a pixel's colour, so the VISAs skip the
+RGB pipeline's colour and the frame-buffer colour write
+(``VisaRenderer(shade=False)``: visibility, every counter and every
+virtual time are the same), no reflectance map is computed for the VISA
+alone, nothing is written as PNG, and each worker loads the scene's mesh,
+splits it over the nodes and sets up the VISA-alone frame once for all its
+points (no swept constant changes what MANNA computes, only when);
+benchmarks/sensitivity.py measures what this saves.
+
+Writes DIR/results.csv (one row per point), DIR/tornado-<figure>.png and
+DIR/summary.json (per figure: the band, the constant that moves it most,
+the one-at-a-time table; and claim_share: the share of joint samples in
+which the paper's claim holds, the link the bottleneck and VISA alone
+faster than CLAIM_FACTOR times the overall rate).
+"""
+from __future__ import annotations
+
+import csv
+import math
+import time
+from pathlib import Path
+
+from ..config import load_config
+from ..errors import UserError, describe_error
+from ..output import write_json
+from ..system.driver import FrameDriver
+from . import bands
+from .charts import chart_tornado
+from .paper import (CLAIM_FACTOR, PAPER_PARAMSETS_PER_S, PAPER_POLYGONS_PER_S, PAPER_VISA_MAX,
+                    render_packed, run_figures, visa_rates)
+from .pool import run_points
+
+#: the figures every point measures: key -> (label, unit, the paper's value,
+#: the row of `study paper` it is when CONFIG is that row's scene)
+FIGURES = {
+    "visa_polygons_per_s": ("VISA alone, polygons/s", "polygons/s", PAPER_VISA_MAX,
+                            "VISA maximum, 15-pixel polygons (prediction)"),
+    "polygons_per_s": ("overall throughput, polygons/s", "polygons/s", PAPER_POLYGONS_PER_S,
+                       "overall throughput (calibration: the 96-byte record)"),
+    "paramsets_per_link_s": ("parameter sets per busy second of the busiest link", "parameter sets/s",
+                             PAPER_PARAMSETS_PER_S, "parameter sets MANNA transfers per second (prediction)"),
+    "visa_to_overall": ("VISA alone / overall throughput", "x", CLAIM_FACTOR,
+                        f"the claim's factor: more than {CLAIM_FACTOR:g}"),
+}
+RESULT_COLUMNS = ("polygons_per_s", "bottleneck", "paramsets_per_link_s", "visa_polygons_per_s",
+                  "visa_to_overall", "claim", "wall_s", "error")
+
+#: per worker process: (config, overrides) -> (the scene's mesh, the first
+#: channel's parameter sets of frame 0).  No swept constant changes either:
+#: every one is a timing constant (bands.assumed), which moves when things
+#: happen, never what MANNA computes.
+_SCENES: dict = {}
+
+
+def _scene(config, overrides):
+    key = (config, tuple(overrides))
+    if key not in _SCENES:
+        _SCENES.clear()
+        drv = FrameDriver(load_config(config, list(overrides)), channels=1, shade=False)
+        cf, = drv.frame(0)
+        _SCENES[key] = (drv.mesh, cf.out.packed)
+    return _SCENES[key]
+
+
+def claim_holds(row: dict) -> bool:
+    """The paper's claim at one point: the link is the bottleneck and VISA
+    alone takes more than CLAIM_FACTOR times the overall rate."""
+    return row.get("bottleneck") == "link" and row.get("visa_to_overall", 0.0) > CLAIM_FACTOR
+
+
+def point_row(config, overrides, kind, label, sets, frames) -> dict:
+    """One point: CONFIG with the point's --set texts, timing only; a
+    result row (never raises: a failure is the row's error)."""
+    row = {"kind": kind, "label": label}
+    row.update(dict(s.split("=", 1) for s in sets))
+    try:
+        t0 = time.perf_counter()
+        cfg = load_config(config, list(overrides) + list(sets))
+        mesh, packed = _scene(config, overrides)
+        o = run_figures(cfg, frames, shade=False, mesh=mesh)
+        v = visa_rates(render_packed(cfg, packed))["polygons_per_s"]
+        row.update({"polygons_per_s": float(o["polygons_per_s"]), "bottleneck": o["bottleneck"],
+                    "paramsets_per_link_s": float(o["paramsets_per_link_s"]),
+                    "visa_polygons_per_s": float(v),
+                    "visa_to_overall": v / o["polygons_per_s"] if o["polygons_per_s"] > 0 else math.nan})
+        row["claim"] = claim_holds(row)
+        row["wall_s"] = time.perf_counter() - t0
+        row["error"] = ""
+    except BaseException as e:   # a failed point is data, not the end of the study
+        if isinstance(e, KeyboardInterrupt):
+            raise
+        row["error"] = " ".join(describe_error(e).split()) or type(e).__name__
+    return row
+
+
+def _values(rows, consts):
+    """Fill in every constant's value (the default where a point leaves it)."""
+    for r in rows:
+        for c in consts:
+            if c.key in r:
+                r[c.key] = (int if c.integer else float)(r[c.key])
+            else:
+                r[c.key] = c.value
+    return rows
+
+
+def write_csv(path, consts, rows):
+    cols = ["kind", "label"] + [c.key for c in consts] + list(RESULT_COLUMNS)
+    path = Path(path)
+    tmp = path.with_name("." + path.name + ".tmp")
+    with open(tmp, "w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=cols, extrasaction="ignore")
+        w.writeheader()
+        for r in rows:
+            w.writerow({c: (repr(r[c]) if isinstance(r.get(c), float) else r.get(c, "")) for c in cols})
+    tmp.replace(path)
+
+
+def sensitivity_study(config, out, overrides=(), samples: int = 32, seed: int = 0, frames: int = 1,
+                      jobs: int = 2, only=(), ranges=(), progress: bool = False, chart: bool = True) -> dict:
+    """Run every point, write results.csv, the tornado charts and
+    summary.json into `out`; returns the summary."""
+    consts = bands.assumed(only, ranges)
+    if samples < 0:
+        raise UserError(f"--samples: must be >= 0, got {samples}")
+    if frames < 1:
+        raise UserError(f"--frames: must be at least 1, got {frames}")
+    if jobs < 1:
+        raise UserError(f"--jobs: must be at least 1, got {jobs}")
+    if not consts:
+        raise UserError("no assumed constant to sweep")
+    base = load_config(config, list(overrides))
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    config = None if config is None else str(config)
+    t0 = time.perf_counter()
+
+    def run(points, desc):
+        args = [(config, list(overrides), k, lab, bands.overrides(p, consts), frames) for k, lab, p in points]
+        return run_points(point_row, args, jobs, progress, desc=desc,
+                          failed=lambda i, e: {"kind": points[i][0], "label": points[i][1], **points[i][2],
+                                               "error": f"{type(e).__name__}: {e}"})
+
+    first = [bands.baseline_point()] + bands.oat_points(consts) + bands.joint_points(consts, samples, seed)
+    rows = _values(run(first, "sensitivity"), consts)
+    corners = []
+    for fig in FIGURES:
+        for kind, label, p in bands.corner_points(consts, rows, fig):
+            if p and all(p != q for _, _, q in corners):
+                corners.append((kind, label, p))
+    rows += _values(run(corners, "corners"), consts)
+    wall = time.perf_counter() - t0
+    write_csv(out / "results.csv", consts, rows)
+
+    ok = [r for r in rows if not r.get("error")]
+    baseline = next((r for r in ok if r["kind"] == "baseline"), None)
+    joint = [r for r in ok if r["kind"] == "joint"]
+    figures = {}
+    for fig, (label, unit, paper, row) in FIGURES.items():
+        lo, hi = bands.band(ok, fig)
+        tor = bands.tornado(ok, consts, fig)
+        top = tor[0] if tor and tor[0]["swing"] > 0 else None
+        figures[fig] = {"label": label, "unit": unit, "paper": paper, "paper_row": row,
+                        "baseline": None if baseline is None else baseline.get(fig),
+                        "band": [lo, hi], "moves_most": None if top is None else top["key"],
+                        "swing": 0.0 if top is None else top["swing"], "tornado": tor}
+        if chart and baseline is not None:
+            chart_tornado(out / f"tornado-{fig}.png", label, unit, baseline[fig], tor, (lo, hi), paper,
+                          f"{Path(config).name if config else 'defaults'}: {len(ok)} points, "
+                          f"band over {len(consts)} assumed constants")
+    share = (sum(claim_holds(r) for r in joint) / len(joint)) if joint else None
+    bw = float(base["system"]["link_bandwidth"])
+    summary = {
+        "config": config, "overrides": list(overrides), "frames": frames, "samples": samples, "seed": seed,
+        "link_bandwidth": bw,
+        "constants": [{"key": c.key, "value": c.value, "lo": c.lo, "hi": c.hi} for c in consts],
+        "figures": figures,
+        "claim": {"text": f"at {bw / 1e6:g} MB/s the MANNA->VISA link is the bottleneck and VISA alone "
+                          f"takes more than {CLAIM_FACTOR:g} x the overall rate",
+                  "holds_at_baseline": None if baseline is None else bool(claim_holds(baseline)),
+                  "joint_samples": len(joint)},
+        "claim_share": share,
+        "points": len(rows), "failed": len(rows) - len(ok), "wall_s": wall,
+    }
+    write_json(out / "summary.json", summary)
+    return summary
+
+
+def format_summary(s: dict) -> str:
+    """The lines `study sensitivity` prints."""
+    lines = []
+    for fig, f in s["figures"].items():
+        lo, hi = f["band"]
+        b = f["baseline"]
+        lines.append(f"{f['label']}: baseline {_fmt(b, f['unit'])}, band {_fmt(lo, f['unit'])} .. "
+                     f"{_fmt(hi, f['unit'])}" + (f", moved most by {f['moves_most']}" if f["moves_most"]
+                                                  else ", no assumed constant moves it"))
+    sh = s["claim_share"]
+    lines.append(f"claim ({s['claim']['text']}): holds at the baseline: {s['claim']['holds_at_baseline']}; "
+                 f"claim_share {'n/a' if sh is None else f'{sh:.3f}'} of {s['claim']['joint_samples']} "
+                 f"joint samples")
+    lines.append(f"{s['points']} point(s), {s['failed']} failed, {s['wall_s']:.1f} s")
+    return "\n".join(lines)
+
+
+def _fmt(v, unit):
+    if v is None:
+        return "n/a"
+    if unit == "x":
+        return f"{v:.3g} x"
+    return f"{v / 1e6:.4g} M" if abs(v) >= 1e6 else f"{v / 1e3:.4g} K" if abs(v) >= 1e3 else f"{v:.4g}"
