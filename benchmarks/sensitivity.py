@@ -2,7 +2,7 @@
 configs/mono.toml within 3 minutes on the 2-core machine), and what the
 study's timing-only points save.
 
-    python benchmarks/sensitivity.py [--samples 32] [--jobs 2] [--repeat 3] [--skip-study]
+    python benchmarks/sensitivity.py [--samples 32] [--jobs 2] [--repeat 3] [--skip-study] [--keep DIR]
 
 1. study: the whole command, interpreter start to exit, in a fresh
    process, into a temporary directory; prints its wall time, the points
@@ -29,11 +29,11 @@ ROOT = Path(__file__).resolve().parents[1]
 CONFIG = ROOT / "configs" / "mono.toml"
 
 
-def study(samples: int, jobs: int) -> dict:
+def study(samples: int, jobs: int, keep: str | None) -> dict:
     with tempfile.TemporaryDirectory(prefix="mv-sens-") as tmp:
-        out = Path(tmp) / "out"
+        out = Path(keep) if keep else Path(tmp) / "out"
         cmd = [sys.executable, "-m", "mannavisa.cli", "study", "sensitivity", str(CONFIG), "--out", str(out),
-               "--samples", str(samples), "--jobs", str(jobs)]
+               "--samples", str(samples), "--jobs", str(jobs), "--force"]
         t0 = time.perf_counter()
         p = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True)
         wall = time.perf_counter() - t0
@@ -75,10 +75,11 @@ def main():
     ap.add_argument("--jobs", type=int, default=2)
     ap.add_argument("--repeat", type=int, default=3)
     ap.add_argument("--skip-study", action="store_true")
+    ap.add_argument("--keep", metavar="DIR", help="write the study's outputs here (default: a temporary dir)")
     a = ap.parse_args()
     sys.path.insert(0, str(ROOT))
     if not a.skip_study:
-        s = study(a.samples, a.jobs)
+        s = study(a.samples, a.jobs, a.keep)
         print(f"study sensitivity configs/mono.toml --samples {a.samples} --jobs {a.jobs}: "
               f"{s['wall_s']:.1f} s wall, {s['points']} points ({s['failed']} failed); "
               f"target 180 s: {'met' if s['wall_s'] <= 180 else 'MISSED'}")

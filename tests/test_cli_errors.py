@@ -243,3 +243,16 @@ def test_huge_front_face_is_not_culled(work, capsys):
     assert stats["per_frame"][0]["mono"]["pixels_written"] > 0
     assert stats["per_frame"][1]["mono"]["culled"] == 0
     assert stats["per_frame"][1]["mono"]["pixels_written"] > 0
+
+
+def test_paper_machine_refuses_more_nodes(tmp_path, capsys):
+    """configs/manna-paper.toml is exactly the paper's layout: 160 nodes do
+    not fit it, one line naming the topology, exit 2."""
+    from pathlib import Path
+    from mannavisa.cli import main
+    cfg = str(Path(__file__).resolve().parents[1] / "configs" / "manna-paper.toml")
+    rc = main(["run", cfg, "--out", str(tmp_path / "o"), "--embedded", "--set", "system.manna_nodes=160",
+               "--set", "display.width=64", "--set", "display.height=48", "--set", "scene.polygon_pixels=40"])
+    err = capsys.readouterr().err.strip()
+    assert rc == 2 and len(err.splitlines()) == 1
+    assert "topology 'clustered'" in err and "160 MANNA nodes" in err

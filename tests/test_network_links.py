@@ -319,6 +319,25 @@ def test_clustered_paper_configuration():
         assert top.neighbours(f"visa{c}") == [f"xbar{10 + c}"]
 
 
+def test_paper_machine_config():
+    """configs/manna-paper.toml builds exactly the paper's machine: 10
+    cluster crossbars of 10 nodes, 6 joining crossbars, 16 in all, each VISA
+    on a free port of a joining crossbar; the same layout cannot hold 160
+    nodes (grow_clusters = false: an error naming it, not a bigger machine)."""
+    from mannavisa.studies.paper import machine_topology
+    top = machine_topology("manna-paper.toml")
+    assert (len(top.clusters), len(top.joining), len(top.switches)) == (10, 6, 16)
+    assert top.nodes_per_cluster == 10 and len(top.nodes) == 100 and len(top.visas) == 4
+    for v in top.visas:
+        assert top.neighbours(v)[0] in top.joining
+    for j in top.joining:
+        assert sum(n in top.clusters for n in top.neighbours(j)) == 10
+    with pytest.raises(TopologyError, match="no free port"):
+        Topology.build("clustered", 160, 4, grow=False)
+    big = machine_topology("manna-160.toml")
+    assert big.nodes_per_cluster == 11 and len(big.switches) == 20
+
+
 def test_clustered_160_nodes_4_visa():
     top = Topology.clustered(160, 4)
     assert len(top.nodes) == 160 and len(top.visas) == 4

@@ -45,9 +45,9 @@ class FrameBuffer:
         # over 1.3 M pixels costs 6 ms a frame, the fill 0.3 ms)
         self._grey = bool((self.background == self.background[0]).all())
         self._bg_row = np.tile(self.background, (width, 1))
-        self.color[0] = self.background
-        self.color[1] = self.background
         self.front = 0
+        for h in (0, 1):
+            self._fill(h)
 
     @property
     def back(self) -> int:
@@ -57,7 +57,10 @@ class FrameBuffer:
         """Background fill of the drawing half, done by the TMS34020 as a
         2-D operation while the previous frame is shown (not charged to
         the rendering processor)."""
-        half = self.color[self.back]
+        self._fill(self.back)
+
+    def _fill(self, h: int):
+        half = self.color[h]
         if self._grey:
             half.fill(self.background[0])
         else:

@@ -340,22 +340,13 @@ def _fmt_figure(v, unit):
     return fmt_rate(float(f"{v:.3g}"))
 
 
-def _fmt_const(key: str, v) -> str:
-    """A constant's value for a bar label: seconds in ns/us, rates in MHz."""
-    if isinstance(v, float) and (key.endswith(("t_pixel", "t_fb_write", "t_scanline", "t_triangle",
-                                               "t_zcompare", "link_latency", "batch_timeout"))):
-        return f"{v * 1e9:g} ns" if v < 1e-6 else f"{v * 1e6:g} \u00b5s"
-    if key.endswith("clock_hz"):
-        return f"{v / 1e6:g} MHz"
-    return f"{v:g}"
-
-
 def chart_tornado(path, label: str, unit: str, baseline: float, tornado: list[dict], band, paper=None,
-                  subtitle: str = ""):
+                  subtitle: str = "", fmt_const=lambda key, v: f"{v:g}"):
     """One bar per assumed constant, from the figure at its range's low end
     to the figure at its high end (the other constants at their defaults),
     largest swing on top; the baseline, the band over every point and the
-    paper's value as vertical lines."""
+    paper's value as vertical lines.  fmt_const(key, value): a constant's
+    value as the bar labels show it."""
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
@@ -369,12 +360,12 @@ def chart_tornado(path, label: str, unit: str, baseline: float, tornado: list[di
         for f, col in ((flo, "tab:blue"), (fhi, "tab:red")):
             ax.barh(i, f - baseline, left=baseline, color=col, alpha=0.75, height=0.6)
         left, right = sorted(((flo, r["lo"]), (fhi, r["hi"])), key=lambda t: t[0])
-        ax.annotate(_fmt_const(r["key"], left[1]), (min(left[0], baseline), i), xytext=(-4, 0),
+        ax.annotate(fmt_const(r["key"], left[1]), (min(left[0], baseline), i), xytext=(-4, 0),
                     textcoords="offset points", ha="right", va="center", fontsize=7)
-        ax.annotate(_fmt_const(r["key"], right[1]), (max(right[0], baseline), i), xytext=(4, 0),
+        ax.annotate(fmt_const(r["key"], right[1]), (max(right[0], baseline), i), xytext=(4, 0),
                     textcoords="offset points", ha="left", va="center", fontsize=7)
     ax.set_yticks(range(len(rows)))
-    ax.set_yticklabels([f"{r['key']} ({_fmt_const(r['key'], r['value'])})" for r in rows], fontsize=8)
+    ax.set_yticklabels([f"{r['key']} ({fmt_const(r['key'], r['value'])})" for r in rows], fontsize=8)
     ax.axvline(baseline, color="k", lw=1.0, label=f"baseline {_fmt_figure(baseline, unit)}")
     lo, hi = band
     if lo is not None:

@@ -20,7 +20,7 @@ def fmt(value, unit: str) -> str:
         return str(value)
     if unit == "s":
         for scale, name in ((1e-9, "ns"), (1e-6, "us"), (1e-3, "ms")):
-            if abs(value) < scale * 1000 or name == "ms":
+            if abs(value) < scale * 999.5 or name == "ms":
                 return f"{value / scale:g} {name}"
     if unit == "B/s":
         return f"{value / 1e6:g} MB/s"

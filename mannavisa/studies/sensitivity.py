@@ -34,13 +34,14 @@ import math
 import time
 from pathlib import Path
 
-from ..config import load_config
+from ..config import load_config, model_constants
 from ..errors import UserError, describe_error
 from ..output import write_json
 from ..system.driver import FrameDriver
 from . import bands
 from .charts import chart_tornado
-from .paper import (CLAIM_FACTOR, PAPER_PARAMSETS_PER_S, PAPER_POLYGONS_PER_S, PAPER_VISA_MAX,
+from .constants import fmt
+from .paper import (CLAIM_FACTOR, fmt_rate, PAPER_PARAMSETS_PER_S, PAPER_POLYGONS_PER_S, PAPER_VISA_MAX,
                     render_packed, run_figures, visa_rates)
 from .pool import run_points
 
@@ -169,6 +170,7 @@ def sensitivity_study(config, out, overrides=(), samples: int = 32, seed: int = 
     ok = [r for r in rows if not r.get("error")]
     baseline = next((r for r in ok if r["kind"] == "baseline"), None)
     joint = [r for r in ok if r["kind"] == "joint"]
+    units = {r["key"]: r["unit"] for r in model_constants()}
     figures = {}
     for fig, (label, unit, paper, row) in FIGURES.items():
         lo, hi = bands.band(ok, fig)
@@ -181,7 +183,8 @@ def sensitivity_study(config, out, overrides=(), samples: int = 32, seed: int = 
         if chart and baseline is not None:
             chart_tornado(out / f"tornado-{fig}.png", label, unit, baseline[fig], tor, (lo, hi), paper,
                           f"{Path(config).name if config else 'defaults'}: {len(ok)} points, "
-                          f"band over {len(consts)} assumed constants")
+                          f"band over {len(consts)} assumed constants",
+                          fmt_const=lambda key, v: fmt(v, units[key]))
     share = (sum(claim_holds(r) for r in joint) / len(joint)) if joint else None
     bw = float(base["system"]["link_bandwidth"])
     summary = {
@@ -220,6 +223,4 @@ def format_summary(s: dict) -> str:
 def _fmt(v, unit):
     if v is None:
         return "n/a"
-    if unit == "x":
-        return f"{v:.3g} x"
-    return f"{v / 1e6:.4g} M" if abs(v) >= 1e6 else f"{v / 1e3:.4g} K" if abs(v) >= 1e3 else f"{v:.4g}"
+    return f"{v:.3g} x" if unit == "x" else fmt_rate(float(f"{v:.4g}"))
