@@ -335,11 +335,11 @@ SCHEMA: dict[str, Key] = {
                                  prov=Prov("paper", "sec. 2: 'The communication bandwidth per node amounts to "
                                            "2 x 50 Mbytes per second'; one link per node", "B/s", "network")),
     "system.link_latency": Key("float", 1e-6, ge(0), "link latency, s per hop",
-                               prov=Prov("assumed", "not in the paper: a message head's set-up through one "
-                                         "byte-wide crossbar (route byte, arbitration, a few bytes at 20 ns) "
-                                         "and the link protocol; lo 0.1 us (hardware set-up only), hi 5 us "
-                                         "(set-up driven by node software)", "s", "network", lo=0.1e-6,
-                                         hi=5e-6)),
+                               prov=Prov("assumed", "not in the paper: a message head's way through one "
+                                         "byte-wide crossbar, route byte, arbitration and acknowledgement, "
+                                         "about 50 byte times of 20 ns = 1 us; lo 0.1 us (the route set-up "
+                                         "alone), hi 5 us (a set-up driven by node software)", "s", "network",
+                                         lo=0.1e-6, hi=5e-6)),
     "system.topology": Key("str", "auto", one_of("auto", "single", "clustered"), "network topology"),
     "system.nodes_per_cluster": Key("int", 10, between(1, 15), "clustered topology: MANNA nodes per cluster crossbar",
                                     prov=Prov("paper", "sec. 2: each cluster's '16x16 crossbar switch ... "
@@ -348,11 +348,14 @@ SCHEMA: dict[str, Key] = {
     "system.grow_clusters": Key("bool", True, None, "clustered: more nodes per cluster when the VISAs would find no free port (false: an error)"),
     "system.batch_timeout": Key("float", 50e-6, gt(0), "a node sends a partial batch this long after its first parameter set, s",
                                 prov=Prov("assumed", "MANNA's software, not in the paper: a node flushes a "
-                                          "partial message on a timer; lo 10 us, hi 200 us (at 50 MB/s a full "
-                                          "64-set message takes 123 us)", "s", "network", lo=10e-6, hi=200e-6)),
+                                          "partial message on a timer; 50 us, under half the 123 us a full "
+                                          "64-set message takes at 50 MB/s, so a slow node's output does not "
+                                          "wait behind it; lo 10 us, hi 200 us", "s", "network", lo=10e-6,
+                                          hi=200e-6)),
     "system.batch_size": Key("int", 64, between(1, 65536), "parameter sets per message",
                              prov=Prov("assumed", "MANNA's software, not in the paper: 64 x 96 B = 6 KB "
-                                       "messages; lo 16 (1.5 KB), hi 256 (24 KB)", "parameter sets",
+                                       "messages, so a message's 1 us set-up is under 1 % of its 123 us on "
+                                       "the link; lo 16 (1.5 KB), hi 256 (24 KB)", "parameter sets",
                                        "network", lo=16, hi=256)),
     "system.rm_every_frame": Key("bool", False, None, "recompute the reflectance map every frame"),
     "stereo.eye_separation": Key("float", 0.1, ge(0), "distance between the eyes, world units"),
@@ -360,7 +363,8 @@ SCHEMA: dict[str, Key] = {
     "look_around.fov_x_deg": Key("float", 0.0, ge_lt(0, 180), "angle between channels, degrees (0: each channel's horizontal fov)"),
     "manna.clock_hz": Key("float", 50e6, gt(0), "MANNA CPU clock",
                           prov=Prov("assumed", "sec. 2 names the i860XP, not its clock; it was made for 40 and "
-                                    "50 MHz: 50 MHz (lo 40 MHz)", "Hz", "MANNA", lo=40e6, hi=50e6)),
+                                    "50 MHz, and a machine built as a supercomputer takes the faster part: "
+                                    "50 MHz; lo 40 MHz", "Hz", "MANNA", lo=40e6, hi=50e6)),
     "manna.cpus_per_node": Key("int", 2, between(1, 2), "CPUs per node",
                                prov=Prov("paper", "sec. 2: 'a dual-i860XP processor shared memory "
                                          "architecture', both 'operating totally symmetrical'", "CPUs", "MANNA")),

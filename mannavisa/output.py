@@ -2,6 +2,8 @@
 rename, so a reader never sees a half-written PNG or JSON."""
 from __future__ import annotations
 
+import csv
+import io
 import json
 import os
 import struct
@@ -93,3 +95,14 @@ def write_json(path, obj):
 
 def write_text(path, text: str):
     atomic_write(path, lambda f: f.write(text.encode()))
+
+
+def write_csv(path, cols, rows: list[dict]):
+    """rows (dicts) under the columns cols, a float as its repr (exact), a
+    missing cell empty."""
+    buf = io.StringIO(newline="")
+    w = csv.DictWriter(buf, fieldnames=list(cols), extrasaction="ignore")
+    w.writeheader()
+    for r in rows:
+        w.writerow({c: repr(r[c]) if isinstance(r.get(c), float) else r.get(c, "") for c in cols})
+    write_text(path, buf.getvalue())

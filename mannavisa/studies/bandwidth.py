@@ -8,7 +8,6 @@ message in the ``error`` column and a red cross on the chart; the other
 points still run."""
 from __future__ import annotations
 
-import csv
 import difflib
 import time
 from pathlib import Path
@@ -17,6 +16,7 @@ from network.host.transport import InprocTransport
 from visa import paramset
 
 from ..config import SCHEMA, load_config
+from .. import output
 from ..errors import UserError, describe_error
 from ..system.run import run
 from .charts import plot_sweep
@@ -121,21 +121,7 @@ def csv_columns(keys: list[str]) -> list[str]:
 
 
 def write_csv(path, keys: list[str], rows: list[dict]) -> None:
-    cols = csv_columns(keys)
-    path = Path(path)
-    tmp = path.with_name("." + path.name + ".tmp")
-    with open(tmp, "w", newline="") as f:
-        w = csv.DictWriter(f, fieldnames=cols, extrasaction="ignore")
-        w.writeheader()
-        for r in rows:
-            w.writerow({c: _csv_cell(r.get(c, "")) for c in cols})
-    tmp.replace(path)
-
-
-def _csv_cell(v):
-    if isinstance(v, float):
-        return repr(v)
-    return v
+    output.write_csv(path, csv_columns(keys), rows)
 
 
 def sweep_points(sweeps: list[tuple[str, list[str]]]) -> list[list[tuple[str, str]]]:

@@ -29,14 +29,13 @@ faster than CLAIM_FACTOR times the overall rate).
 """
 from __future__ import annotations
 
-import csv
 import math
 import time
 from pathlib import Path
 
 from ..config import load_config, model_constants
 from ..errors import UserError, describe_error
-from ..output import write_json
+from ..output import write_csv, write_json
 from ..system.driver import FrameDriver
 from . import bands
 from .charts import chart_tornado
@@ -119,18 +118,6 @@ def _values(rows, consts):
     return rows
 
 
-def write_csv(path, consts, rows):
-    cols = ["kind", "label"] + [c.key for c in consts] + list(RESULT_COLUMNS)
-    path = Path(path)
-    tmp = path.with_name("." + path.name + ".tmp")
-    with open(tmp, "w", newline="") as f:
-        w = csv.DictWriter(f, fieldnames=cols, extrasaction="ignore")
-        w.writeheader()
-        for r in rows:
-            w.writerow({c: (repr(r[c]) if isinstance(r.get(c), float) else r.get(c, "")) for c in cols})
-    tmp.replace(path)
-
-
 def sensitivity_study(config, out, overrides=(), samples: int = 32, seed: int = 0, frames: int = 1,
                       jobs: int = 2, only=(), ranges=(), progress: bool = False, chart: bool = True) -> dict:
     """Run every point, write results.csv, the tornado charts and
@@ -165,7 +152,7 @@ def sensitivity_study(config, out, overrides=(), samples: int = 32, seed: int = 
                 corners.append((kind, label, p))
     rows += _values(run(corners, "corners"), consts)
     wall = time.perf_counter() - t0
-    write_csv(out / "results.csv", consts, rows)
+    write_csv(out / "results.csv", ["kind", "label"] + [c.key for c in consts] + list(RESULT_COLUMNS), rows)
 
     ok = [r for r in rows if not r.get("error")]
     baseline = next((r for r in ok if r["kind"] == "baseline"), None)
