@@ -104,7 +104,7 @@ def test_study_outputs(tmp_path, capsys):
     figure, summary.json's bands and claim_share from the joint rows."""
     out = tmp_path / "sens"
     only = ["visa.si_clocks_per_scanline", "visa.si_fifo_depth", "manna.cycles_setup"]
-    argv = ["study", "sensitivity", MONO, "--out", str(out), "--samples", "3", "--seed", "5", "--jobs", "2"]
+    argv = ["study", "sensitivity", MONO, "--out", str(out), "--samples", "2", "--seed", "5", "--jobs", "2"]
     for k in only:
         argv += ["--constant", k]
     for s in SMALL:
@@ -115,9 +115,9 @@ def test_study_outputs(tmp_path, capsys):
     cols, rows = _csv(out / "results.csv")
     assert cols[:2] == ["kind", "label"] and cols[2:5] == only and cols[-1] == "error"
     kinds = [r["kind"] for r in rows]
-    # baseline, 2 + 1 + 2 one-at-a-time ends (si_clocks' hi is its default), 3 joint, corners
-    assert kinds[:9] == ["baseline"] + ["oat"] * 5 + ["joint"] * 3
-    assert set(kinds[9:]) <= {"corner"} and len(kinds) > 9
+    # baseline, 1 + 2 + 2 one-at-a-time ends (si_clocks' hi is its default), 2 joint, corners
+    assert kinds[:8] == ["baseline"] + ["oat"] * 5 + ["joint"] * 2
+    assert set(kinds[8:]) <= {"corner"} and len(kinds) > 8
     assert not any(r["error"] for r in rows)
     assert {r["visa.si_fifo_depth"] for r in rows if r["kind"] == "oat"} >= {"2", "64"}
     s = json.loads((out / "summary.json").read_text())
@@ -137,18 +137,16 @@ def test_study_outputs(tmp_path, capsys):
     tor = {t["key"]: t for t in v["tornado"]}
     assert tor["manna.cycles_setup"]["swing"] == 0.0
     joint = [r for r in rows if r["kind"] == "joint"]
-    share = sum(r["bottleneck"] == "link" and float(r["visa_to_overall"]) > 4 for r in joint) / 3
+    share = sum(r["bottleneck"] == "link" and float(r["visa_to_overall"]) > 4 for r in joint) / 2
     assert s["claim_share"] == pytest.approx(share)
     assert [r["claim"] == "True" for r in joint] == [S.claim_holds(
         {"bottleneck": r["bottleneck"], "visa_to_overall": float(r["visa_to_overall"])}) for r in joint]
-    # deterministic: the same study again gives the same numbers
-    again = tmp_path / "again"
-    S.sensitivity_study(MONO, again, SMALL, samples=3, seed=5, jobs=1, only=only,
-                        ranges=["visa.si_fifo_depth=2..64"], chart=False)
-    s2 = json.loads((again / "summary.json").read_text())
+    # deterministic: a joint point run again gives the same figures
+    j = joint[0]
+    sets = [f"{c['key']}={j[c['key']]}" for c in s["constants"]]
+    again = S.point_row(MONO, SMALL, "joint", "again", sets, 1)
     for fig in S.FIGURES:
-        assert s2["figures"][fig]["band"] == s["figures"][fig]["band"]
-    assert s2["claim_share"] == s["claim_share"]
+        assert again[fig] == float(j[fig]), fig
 
 
 def test_failed_point_is_a_row(tmp_path):

@@ -11,11 +11,18 @@ from typing import Callable
 from tqdm import tqdm
 
 
+def make_pool(jobs: int) -> ProcessPoolExecutor:
+    """A pool of `jobs` spawned workers, for several run_points calls."""
+    return ProcessPoolExecutor(max_workers=jobs, mp_context=mp.get_context("spawn"))
+
+
 def run_points(fn: Callable[..., dict], args: list[tuple], jobs: int = 2, progress: bool = False,
-               desc: str = "points", failed: Callable[[int, BaseException], dict] | None = None) -> list[dict]:
+               desc: str = "points", failed: Callable[[int, BaseException], dict] | None = None,
+               pool: ProcessPoolExecutor | None = None) -> list[dict]:
     """[fn(*a) for a in args], `jobs` at a time, in the order of args.
     fn must return a row and never raise; failed(i, e) makes the row of a
-    point whose worker died (default: {"error": ...})."""
+    point whose worker died (default: {"error": ...}).  pool: workers
+    (make_pool) to use instead of a pool of this call's own."""
     rows: list[dict | None] = [None] * len(args)
     bar = None
     if progress:
@@ -27,8 +34,9 @@ def run_points(fn: Callable[..., dict], args: list[tuple], jobs: int = 2, progre
                 if bar is not None:
                     bar.update(1)
         else:
-            with ProcessPoolExecutor(max_workers=min(jobs, len(args)),
-                                     mp_context=mp.get_context("spawn")) as ex:
+            own = pool is None
+            ex = make_pool(min(jobs, len(args))) if own else pool
+            try:
                 futs = {ex.submit(fn, *a): i for i, a in enumerate(args)}
                 for fu in as_completed(futs):
                     i = futs[fu]
@@ -39,6 +47,9 @@ def run_points(fn: Callable[..., dict], args: list[tuple], jobs: int = 2, progre
                                    else {"error": f"{type(e).__name__}: {e}"})
                     if bar is not None:
                         bar.update(1)
+            finally:
+                if own:
+                    ex.shutdown()
     finally:
         if bar is not None:
             bar.close()

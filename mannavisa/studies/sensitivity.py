@@ -31,6 +31,7 @@ from __future__ import annotations
 
 import math
 import time
+from concurrent.futures.process import BrokenProcessPool
 from pathlib import Path
 
 from ..config import load_config, model_constants
@@ -42,7 +43,7 @@ from .charts import chart_tornado
 from .constants import fmt
 from .paper import (CLAIM_FACTOR, fmt_rate, PAPER_PARAMSETS_PER_S, PAPER_POLYGONS_PER_S, PAPER_VISA_MAX,
                     render_packed, run_figures, visa_rates)
-from .pool import run_points
+from .pool import make_pool, run_points
 
 #: the figures every point measures: key -> (label, unit, the paper's value,
 #: the row of `study paper` it is when CONFIG is that row's scene)
@@ -137,20 +138,29 @@ def sensitivity_study(config, out, overrides=(), samples: int = 32, seed: int = 
     config = None if config is None else str(config)
     t0 = time.perf_counter()
 
-    def run(points, desc):
+    def run(points, desc, pool):
         args = [(config, list(overrides), k, lab, bands.overrides(p, consts), frames) for k, lab, p in points]
-        return run_points(point_row, args, jobs, progress, desc=desc,
+        return run_points(point_row, args, jobs, progress, desc=desc, pool=pool,
                           failed=lambda i, e: {"kind": points[i][0], "label": points[i][1], **points[i][2],
                                                "error": f"{type(e).__name__}: {e}"})
 
     first = [bands.baseline_point()] + bands.oat_points(consts) + bands.joint_points(consts, samples, seed)
-    rows = _values(run(first, "sensitivity"), consts)
-    corners = []
-    for fig in FIGURES:
-        for kind, label, p in bands.corner_points(consts, rows, fig):
-            if p and all(p != q for _, _, q in corners):
-                corners.append((kind, label, p))
-    rows += _values(run(corners, "corners"), consts)
+    # one pool for both rounds: its workers keep their scene (the first point's set-up)
+    pool = make_pool(jobs) if jobs > 1 else None
+    try:
+        rows = _values(run(first, "sensitivity", pool), consts)
+        corners = []
+        for fig in FIGURES:
+            for kind, label, p in bands.corner_points(consts, rows, fig):
+                if p and all(p != q for _, _, q in corners):
+                    corners.append((kind, label, p))
+        try:
+            rows += _values(run(corners, "corners", pool), consts)
+        except BrokenProcessPool:          # a worker died in the first round
+            rows += _values(run(corners, "corners", None), consts)
+    finally:
+        if pool is not None:
+            pool.shutdown()
     wall = time.perf_counter() - t0
     write_csv(out / "results.csv", ["kind", "label"] + [c.key for c in consts] + list(RESULT_COLUMNS), rows)
 
