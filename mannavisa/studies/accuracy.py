@@ -50,6 +50,7 @@ from visa.renderer import VisaRenderer
 from visa.shading import METHODS
 
 from ..output import write_text
+from ..provenance import CSV_COLUMNS, csv_fields
 from ..system.driver import FrameDriver
 from . import metrics as mt
 from .charts import chart_envelope, chart_figure7, chart_pareto
@@ -152,15 +153,15 @@ def render_run(cfg: dict, frames: int = 1, mesh=None) -> FrameSeries:
     return run
 
 
-def render_window_triangles(cfg: dict, win: np.ndarray, normals: np.ndarray, eye: np.ndarray | None = None,
-                            method: str | None = None, lighting=None, renderer=None, maps=None):
-    """Set up and render window-space triangles directly (tests, probes).
+def window_parameter_sets(cfg: dict, win: np.ndarray, normals: np.ndarray, eye: np.ndarray | None = None,
+                          method: str | None = None, lighting=None):
+    """Set up window-space triangles as the node's setup stage does (and
+    extend them for fast Phong / polar angle) without rendering.
 
     win (N, 3, 4): x, y (down), depth, 1/w; normals (N, 3, 3) eye-space;
     eye (N, 3, 3) eye-space positions (default: 1/w-consistent points on
-    z = -1 / w, only the local viewer uses them).  Renders one frame and
-    returns (renderer, stats); stats["image"] is the frame, stats["coverage"]
-    the pixels it wrote, renderer.zf.zmem its z.
+    z = -1 / w, only the local viewer uses them).  Returns (packed rows,
+    phong side data or None, stats); stats["keep"] indexes the input.
     """
     method = METHODS[method or cfg["visa"]["shading"]]
     lt = lighting if lighting is not None else Lighting(cfg, np.eye(4))
@@ -189,6 +190,21 @@ def render_window_triangles(cfg: dict, win: np.ndarray, normals: np.ndarray, eye
     st["parameter_sets"] = int(len(packed))
     st["keep"] = keep
     st["packed"] = packed
+    return packed, side, st
+
+
+def render_window_triangles(cfg: dict, win: np.ndarray, normals: np.ndarray, eye: np.ndarray | None = None,
+                            method: str | None = None, lighting=None, renderer=None, maps=None):
+    """Set up and render window-space triangles directly (tests, probes).
+
+    Arguments as window_parameter_sets.  Renders one frame and returns
+    (renderer, stats); stats["image"] is the frame, stats["coverage"] the
+    pixels it wrote, renderer.zf.zmem its z.
+    """
+    method = METHODS[method or cfg["visa"]["shading"]]
+    lt = lighting if lighting is not None else Lighting(cfg, np.eye(4))
+    packed, side, st = window_parameter_sets(cfg, win, normals, eye, method.name, lt)
+    w, h = int(cfg["display"]["width"]), int(cfg["display"]["height"])
     vr = renderer if renderer is not None else VisaRenderer(cfg, lt)
     if method.uses_rm:
         vr.load_rm(0, maps if maps is not None else reflectance_maps(lt, int(cfg["visa"]["rm_size"])))
@@ -345,8 +361,8 @@ def run_study(cfg: dict, out_dir, frames: int = 1, progress: bool = False, viewe
             front = pareto([r[key] for r in sel], err)
             for r, f in zip(sel, front):
                 r[col] = bool(f)
-    _write_csv(out / "results.csv", rows, COLUMNS)
-    _write_csv(out / "results-frames.csv", frame_rows, list(frame_rows[0]) if frame_rows else [])
+    _write_csv(out / "results.csv", rows, COLUMNS, cfg)
+    _write_csv(out / "results-frames.csv", frame_rows, list(frame_rows[0]) if frame_rows else [], cfg)
     chart_pareto(rows, out / "pareto.png", viewers)
     result = {"rows": rows}
     if figure7_size:
@@ -382,12 +398,16 @@ def _fmt(v):
     return v
 
 
-def _write_csv(path: Path, rows: list[dict], cols):
+def _write_csv(path: Path, rows: list[dict], cols, cfg: dict):
+    """rows as CSV, each with the provenance columns (version, commit, the
+    study's resolved config: a row's own columns say what it changed)."""
+    cols = list(cols) + list(CSV_COLUMNS)
+    prov = csv_fields(cfg)
     buf = io.StringIO()
-    w = csv.DictWriter(buf, fieldnames=list(cols), extrasaction="ignore", lineterminator="\n")
+    w = csv.DictWriter(buf, fieldnames=cols, extrasaction="ignore", lineterminator="\n")
     w.writeheader()
     for r in rows:
-        w.writerow({k: _fmt(r.get(k, "")) for k in cols})
+        w.writerow({k: _fmt({**r, **prov}.get(k, "")) for k in cols})
     write_text(path, buf.getvalue())
 
 
@@ -460,7 +480,7 @@ def figure7(cfg: dict, out_dir, size: int = 256, angles=FIGURE7_ANGLES, bar=None
     rows = [{k: v for k, v in r.items() if not k.endswith("_image") and not k.startswith("highlight")}
             for r in res]
     _write_csv(Path(out_dir) / f"{name}.csv", rows,
-               ("angle_deg", "distance", "fov_y", "psnr_db", "flip", "displacement_px"))
+               ("angle_deg", "distance", "fov_y", "psnr_db", "flip", "displacement_px"), cfg)
     return rows
 
 
@@ -563,7 +583,7 @@ def envelope_sweeps(cfg: dict, out_dir=None) -> list[dict]:
     if out_dir is not None:
         _write_csv(Path(out_dir) / "envelope.csv", rows,
                    ("sweep", "x", "method", "knob", "psnr_db", "displacement_px", "peak_deficit",
-                    "undersampled", "bound", "saturated"))
+                    "undersampled", "bound", "saturated"), cfg)
         chart_envelope(rows, Path(out_dir) / "envelope.png")
     return rows
 

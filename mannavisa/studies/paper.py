@@ -53,7 +53,8 @@ CLAIM_FACTOR = 4.0
 # =============================================================================
 
 def _cfg(config: str | None, sets: list[str]) -> dict:
-    return load_config(config, sets)
+    # the paper's workloads are laid out for the camera as given (camera.fit)
+    return load_config(config, ["camera.fit=off", *sets])
 
 
 def _configs_dir() -> Path:
