@@ -97,12 +97,17 @@ def write_text(path, text: str):
     atomic_write(path, lambda f: f.write(text.encode()))
 
 
-def write_csv(path, cols, rows: list[dict]):
-    """rows (dicts) under the columns cols, a float as its repr (exact), a
-    missing cell empty."""
+def _exact(v):
+    return repr(v) if isinstance(v, float) else v
+
+
+def write_csv(path, cols, rows: list[dict], cell=_exact, lineterminator: str = "\r\n"):
+    """rows (dicts) under the columns cols, written atomically; each cell
+    through cell() (default: a float as its repr, exact), a missing cell
+    empty."""
     buf = io.StringIO(newline="")
-    w = csv.DictWriter(buf, fieldnames=list(cols), extrasaction="ignore")
+    w = csv.DictWriter(buf, fieldnames=list(cols), extrasaction="ignore", lineterminator=lineterminator)
     w.writeheader()
     for r in rows:
-        w.writerow({c: repr(r[c]) if isinstance(r.get(c), float) else r.get(c, "") for c in cols})
+        w.writerow({c: cell(r[c]) if c in r else "" for c in cols})
     write_text(path, buf.getvalue())

@@ -113,6 +113,7 @@ CHANNEL_KEYS: dict[str, tuple[str, str]] = {
     "fb_stall_s": ("both", "time the pipeline waited for a frame-buffer bank, s"),
     "fcm_init_entries": ("both", "frame counter memory entries re-initialised after the frame"),
     "fcm_init_s": ("both", "time of that re-initialisation, s"),
+    "pipeline_drain_s": ("both", "time the 20-stage RGB pipeline took to drain at the frame's end, s"),
     "rm_entries_loaded": ("both", "reflectance-map entries loaded into the VISA"),
     "rm_cells_addressed": ("both", "distinct reflectance-map cells the pixels addressed"),
     "rm_entries_computed": ("render", "reflectance-map entries computed for the frame"),

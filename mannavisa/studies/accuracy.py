@@ -30,8 +30,6 @@ size, visa.extension.paramset_size).
 from __future__ import annotations
 
 import copy
-import csv
-import io
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -49,7 +47,7 @@ from visa import fixedpoint as fx
 from visa.renderer import VisaRenderer
 from visa.shading import METHODS
 
-from ..output import write_text
+from ..output import write_csv
 from ..provenance import CSV_COLUMNS, csv_fields
 from ..system.driver import FrameDriver
 from . import metrics as mt
@@ -401,14 +399,9 @@ def _fmt(v):
 def _write_csv(path: Path, rows: list[dict], cols, cfg: dict):
     """rows as CSV, each with the provenance columns (version, commit, the
     study's resolved config: a row's own columns say what it changed)."""
-    cols = list(cols) + list(CSV_COLUMNS)
     prov = csv_fields(cfg)
-    buf = io.StringIO()
-    w = csv.DictWriter(buf, fieldnames=cols, extrasaction="ignore", lineterminator="\n")
-    w.writeheader()
-    for r in rows:
-        w.writerow({k: _fmt({**r, **prov}.get(k, "")) for k in cols})
-    write_text(path, buf.getvalue())
+    write_csv(path, list(cols) + list(CSV_COLUMNS), [{**r, **prov} for r in rows], cell=_fmt,
+              lineterminator="\n")
 
 
 # --------------------------------------------------------------------------

@@ -472,13 +472,14 @@ def _fmt_figure(v, unit):
     return fmt_rate(float(f"{v:.3g}"))
 
 
-def chart_tornado(path, label: str, unit: str, baseline: float, tornado: list[dict], band, paper=None,
+def chart_tornado(path, label: str, unit: str, baseline: float, tornado: list[dict], band, ref=None,
                   subtitle: str = "", fmt_const=lambda key, v: f"{v:g}"):
     """One bar per assumed constant, from the figure at its range's low end
     to the figure at its high end (the other constants at their defaults),
-    largest swing on top; the baseline, the band over every point and the
-    paper's value as vertical lines.  fmt_const(key, value): a constant's
-    value as the bar labels show it."""
+    largest swing on top; the baseline, the band over every point and a
+    reference (ref: (value, legend text), e.g. the paper's figure) as
+    vertical lines.  fmt_const(key, value): a constant's value as the bar
+    labels show it."""
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
@@ -503,14 +504,15 @@ def chart_tornado(path, label: str, unit: str, baseline: float, tornado: list[di
     if lo is not None:
         ax.axvspan(lo, hi, color="0.85", zorder=0,
                    label=f"band over every point {_fmt_figure(lo, unit)} .. {_fmt_figure(hi, unit)}")
-    if paper is not None:
-        ax.axvline(paper, color="goldenrod", ls="--", lw=1.4, label=f"paper {_fmt_figure(paper, unit)}")
+    mark = None if ref is None else ref[0]
+    if ref is not None:
+        ax.axvline(mark, color="goldenrod", ls="--", lw=1.4, label=f"{ref[1]} {_fmt_figure(mark, unit)}")
     from matplotlib.patches import Patch
     handles, _ = ax.get_legend_handles_labels()
     handles += [Patch(color="tab:blue", alpha=0.75, label="the constant at the low end of its range"),
                 Patch(color="tab:red", alpha=0.75, label="the constant at the high end")]
     ax.xaxis.set_major_formatter(FuncFormatter(lambda y, _p: _fmt_figure(y, unit)))
-    xs = [baseline] + [x for x in (lo, hi, paper) if x is not None]
+    xs = [baseline] + [x for x in (lo, hi, mark) if x is not None]
     xs += [r[k] for r in rows for k in ("figure_lo", "figure_hi") if r[k] is not None]
     span = (max(xs) - min(xs)) or abs(baseline) or 1.0
     ax.set_xlim(min(xs) - 0.22 * span, max(xs) + 0.22 * span)

@@ -34,16 +34,31 @@ from ..system.run import run
 from . import bands
 
 # --- the paper's figures (the only numbers typed in) -------------------------
-PAPER_POLYGONS_PER_S = 520e3        # overall, MANNA -> VISA at 50 MB/s (sec. 2)
-PAPER_PARAMSETS_PER_S = 530e3       # "about 530,000 parameter sets per second" (sec. 7)
-PAPER_LINK_BANDWIDTH = 50e6         # bytes/s per direction
+#: every figure the paper states that a row of the table compares with:
+#: name -> (value in the row's unit, section, the words of docs/paper.md that
+#: state it).  A row's "paper" value is one of these, by name (_row): no
+#: figure the paper does not state can enter that column.
+PAPER_FIGURES = {
+    "polygons_per_s": (520e3, "sec. 2", "520 K polygons/s"),      # overall, MANNA -> VISA at 50 MB/s
+    "paramsets_per_s": (530e3, "sec. 7", "530,000"),              # "about 530,000 parameter sets per second"
+    "visa_max": (2.4e6, "sec. 2, sec. 7", "2.4 M polygons/s of 15 pixels"),
+    "fb_pixels_per_s": (40e6, "sec. 6", "40 M pixels/s"),         # even/odd interleave, 25 ns displacement
+    "fcm_init_ms": (0.1, "sec. 5", "about 0.1 ms"),               # Z-filter initialisation per frame
+    "rm_speedup_small": (10.0, "sec. 4", "from 0.3 M to about 4 M shaded pixels, S runs from about 10 to 120"),
+    "rm_speedup_large": (120.0, "sec. 4", "from 0.3 M to about 4 M shaded pixels, S runs from about 10 to 120"),
+    "clusters": (10, "sec. 2", "10 clusters"),
+    "crossbars": (16, "sec. 2", "(16 crossbars)"),
+}
+PAPER_POLYGONS_PER_S = PAPER_FIGURES["polygons_per_s"][0]
+PAPER_PARAMSETS_PER_S = PAPER_FIGURES["paramsets_per_s"][0]
+PAPER_LINK_BANDWIDTH = 50e6         # bytes/s per direction (sec. 2)
 PAPER_PARAMSET_BYTES = 96           # 50e6 / 520e3
-PAPER_VISA_MAX = 2.4e6              # polygons/s at 15 pixels per polygon (sec. 2, 7)
-PAPER_FB_PIXELS_PER_S = 40e6        # even/odd interleave, 25 ns displacement (sec. 6)
-PAPER_FCM_INIT_S = 0.1e-3           # Z-filter initialisation per frame (sec. 5)
-PAPER_RM_ENTRIES = 180 * 180        # 32,400
-PAPER_S_SMALL, PAPER_S_LARGE = 10.0, 120.0   # 0.3 M and ~4 M shaded pixels (sec. 4)
-PAPER_CLUSTERS, PAPER_CROSSBARS = 10, 16     # the paper's MANNA machine (sec. 2)
+PAPER_VISA_MAX = PAPER_FIGURES["visa_max"][0]      # polygons/s at 15 pixels per polygon
+PAPER_FB_PIXELS_PER_S = PAPER_FIGURES["fb_pixels_per_s"][0]
+PAPER_FCM_INIT_S = PAPER_FIGURES["fcm_init_ms"][0] * 1e-3
+PAPER_RM_ENTRIES = 180 * 180        # 32,400 (sec. 4)
+PAPER_S_SMALL, PAPER_S_LARGE = PAPER_FIGURES["rm_speedup_small"][0], PAPER_FIGURES["rm_speedup_large"][0]
+PAPER_CLUSTERS, PAPER_CROSSBARS = PAPER_FIGURES["clusters"][0], PAPER_FIGURES["crossbars"][0]
 #: the paper's qualitative claim: the link limits, VISA alone takes more than
 #: this many times the link-limited rate (2.4 M / 520 K = 4.6)
 CLAIM_FACTOR = 4.0
@@ -306,25 +321,39 @@ def link_band(config, sets, frames) -> tuple:
 
 
 def _row(name, emulator, paper, unit, note="", role=None, calibrated=None, band=None):
-    """One table row.  A row with a paper value has a role: "calibration"
-    (`calibrated`: the constant set from this figure, and how) or
-    "prediction" (`band`: (lo, hi) over the assumed constants' ranges)."""
+    """One table row.  paper: None or the name of the figure in
+    PAPER_FIGURES (the paper states it; anything else is a ValueError).  A
+    row with a paper value has a role: "calibration" (`calibrated`: the
+    constant set from this figure, and how) or "prediction" (`band`: (lo,
+    hi) over the assumed constants' ranges)."""
     if emulator is not None:
         emulator = float(emulator) if not isinstance(emulator, int) else emulator
         if isinstance(emulator, float) and not math.isfinite(emulator):
             emulator = None                      # JSON has no NaN
+    source = None
+    if paper is not None:
+        if not isinstance(paper, str) or paper not in PAPER_FIGURES:
+            raise ValueError(f"{name}: paper value {paper!r} is not a figure the paper states (PAPER_FIGURES)")
+        paper, source, _ = PAPER_FIGURES[paper]
     ratio = None
     if paper is not None and emulator is not None and paper != 0:
         ratio = emulator / paper
     r = {"name": name, "emulator": emulator, "paper": paper, "ratio": ratio, "unit": unit, "note": note}
     if paper is not None:
+        r["paper_source"] = source
         if role not in ("calibration", "prediction"):
             raise ValueError(f"{name}: a row with a paper value needs a role")
         r["role"] = role
         if role == "calibration":
+            if not calibrated:
+                raise ValueError(f"{name}: a calibration names the constant set from it")
             r["calibrated"] = calibrated
         else:
+            if band is None or not band[0] <= band[1]:
+                raise ValueError(f"{name}: a prediction needs its band (lo <= hi), got {band!r}")
             r["band_lo"], r["band_hi"] = (float(band[0]), float(band[1]))
+    elif role is not None:
+        raise ValueError(f"{name}: a row without a paper value has no role")
     return r
 
 
@@ -350,13 +379,13 @@ def paper_rows(progress: bool = False) -> list[dict]:
     lb_lo, lb_hi, lconsts = link_band(str(_configs_dir() / "mono.toml"), MONO_SETS, o["frames"])
     tick("link band")
     rows.append(_row("overall throughput, 8 MANNA nodes -> 1 VISA at 50 MB/s", o["polygons_per_s"],
-                     PAPER_POLYGONS_PER_S, "polygons/s",
+                     "polygons_per_s", "polygons/s",
                      f"configs/mono.toml, sphere 14 px, {o['parameter_sets_per_frame']:.0f} parameter sets/frame, "
                      f"{o['frames']} frames, run --embedded path; bottleneck {o['bottleneck']}",
                      role="calibration",
                      calibrated="visa.paramset_layout: 96-byte parameter set = 50 MB/s / 520 K (sec. 2)"))
     rows.append(_row("parameter sets MANNA transfers per second", o["paramsets_per_link_s"],
-                     PAPER_PARAMSETS_PER_S, "parameter sets/s",
+                     "paramsets_per_s", "parameter sets/s",
                      f"parameter sets / busy time of {o['link']} (96-byte parameter sets, calibrated on "
                      f"the 520 K: the paper's two figures imply 96.2 and 94.3 bytes); band over "
                      f"{_swept(lconsts)}", role="prediction", band=(lb_lo, lb_hi)))
@@ -366,7 +395,7 @@ def paper_rows(progress: bool = False) -> list[dict]:
     vb_lo, vb_hi, vconsts = visa_band([], v["packed"])
     tick("visa band")
     vst = v["stats"]
-    rows.append(_row("VISA maximum, 15-pixel polygons", v["polygons_per_s"], PAPER_VISA_MAX, "polygons/s",
+    rows.append(_row("VISA maximum, 15-pixel polygons", v["polygons_per_s"], "visa_max", "polygons/s",
                      f"default sphere 15 px 1280x1024, {vst['parameter_sets']} parameter sets, "
                      f"{vst['scanlines'] / vst['parameter_sets']:.2f} scanlines and "
                      f"{vst['pixels_generated'] / vst['parameter_sets']:.2f} pixels each / VISA time "
@@ -386,7 +415,7 @@ def paper_rows(progress: bool = False) -> list[dict]:
     vp = measure_visa(["visa.bank_sequence=plain"])
     tick("frame buffer")
     rows.append(_row("frame-buffer writes, even/odd interleave, large polygons", fb["pixels_per_s"],
-                     PAPER_FB_PIXELS_PER_S, "pixels/s",
+                     "fb_pixels_per_s", "pixels/s",
                      f"sphere filling 640x512 in ~5000-px triangles: {fb['stats']['pixels_written']} pixels / "
                      f"VISA time; stall {fb['stall_cycles']:.0f} cycles", role="calibration",
                      calibrated="visa.t_fb_write: 25 ns, stated with the 40 M (sec. 6); visa.bank_busy: "
@@ -405,7 +434,7 @@ def paper_rows(progress: bool = False) -> list[dict]:
     fcm = v["fcm_init_s"]
     npix = int(cfg0["display"]["width"]) * int(cfg0["display"]["height"])
     preload = npix * float(cfg0["visa"]["t_pixel"])
-    rows.append(_row("Z-filter init per frame, 8-bit FCM, 1280x1024", fcm * 1e3, PAPER_FCM_INIT_S * 1e3, "ms",
+    rows.append(_row("Z-filter init per frame, 8-bit FCM, 1280x1024", fcm * 1e3, "fcm_init_ms", "ms",
                      f"{vst['fcm_init_entries']} FCM entries (1/255 of the frame) at 20 ns",
                      role="calibration", calibrated="visa.t_pixel: 20 ns, derived from this 0.1 ms "
                                                     "(0.1 ms / 5,140 entries = 19.5 ns)"))
@@ -417,13 +446,13 @@ def paper_rows(progress: bool = False) -> list[dict]:
     tick("RM small")
     rl = measure_rm(RM_LARGE_SETS)
     tick("RM large")
-    for m, paper, what, sets in ((rs, PAPER_S_SMALL, "0.3 M", RM_SMALL_SETS),
-                                 (rl, PAPER_S_LARGE, "~4 M", RM_LARGE_SETS)):
+    for m, paper, what, sets in ((rs, "rm_speedup_small", "0.3 M", RM_SMALL_SETS),
+                                 (rl, "rm_speedup_large", "~4 M", RM_LARGE_SETS)):
         rows.append(_row(f"RM speed-up S = Np/NE, {what} shaded pixels", m["S"], paper, "",
                          f"Np = {m['np']} pixels shaded ({m['display']} sphere), NE = {m['ne']} entries computed",
                          role="calibration",
                          calibrated=f"the scene ({' '.join(s for s in sets if 'camera' in s or 'display' in s)}): "
-                                    f"the camera distance was chosen for Np = {paper:g} x 32,400 pixels"))
+                                    f"the camera distance was chosen for Np = {PAPER_FIGURES[paper][0]:g} x 32,400 pixels"))
     for m, what in ((rs, "0.3 M"), (rl, "~4 M")):
         rows.append(_row(f"lazy RM: entries the frame addresses, {what} px", m["ne_lazy"], None, "entries",
                          f"of {m['ne']} in a full map: the cells the frame's {m['np']} pixels read "
@@ -434,11 +463,11 @@ def paper_rows(progress: bool = False) -> list[dict]:
     # 6. the paper's machine (configs/manna-paper.toml) and the larger variant
     topo = machine_topology("manna-paper.toml")
     built = "configs/manna-paper.toml: system.manna_nodes = 100, system.nodes_per_cluster = 10"
-    rows.append(_row("paper's machine: cluster crossbars", len(topo.clusters), PAPER_CLUSTERS, "crossbars",
+    rows.append(_row("paper's machine: cluster crossbars", len(topo.clusters), "clusters", "crossbars",
                      f"{topo.describe()}", role="calibration",
                      calibrated=f"{built} (sec. 2's description: 10 clusters of 10 nodes, each cluster's "
                                 f"6 free links to 6 joining crossbars)"))
-    rows.append(_row("paper's machine: crossbars in all", len(topo.switches), PAPER_CROSSBARS, "crossbars",
+    rows.append(_row("paper's machine: crossbars in all", len(topo.switches), "crossbars", "crossbars",
                      f"{len(topo.joining)} joining crossbars with "
                      f"{sum(topo.ports - len(topo.neighbours(j)) for j in topo.joining)} free ports left "
                      f"after the VISAs", role="calibration", calibrated=built))
@@ -515,6 +544,8 @@ def format_table(rows: list[dict]) -> str:
     notes = []
     for i, r in enumerate(rows):
         text = r.get("note", "")
+        if r.get("paper_source"):
+            text = f"paper: {r['paper_source']}; " + text
         if r.get("role") == "calibration":
             text = (text + "; " if text else "") + "calibrates " + r["calibrated"]
         if text:

@@ -45,17 +45,20 @@ from .paper import (CLAIM_FACTOR, fmt_rate, PAPER_PARAMSETS_PER_S, PAPER_POLYGON
                     render_packed, run_figures, visa_rates)
 from .pool import make_pool, run_points
 
-#: the figures every point measures: key -> (label, unit, the paper's value,
-#: the row of `study paper` it is when CONFIG is that row's scene)
+#: the figures every point measures: key -> (label, unit, the paper's value
+#: (None where the paper states none), the row of `study paper` it is when
+#: CONFIG is that row's scene, the reference line of its tornado chart)
 FIGURES = {
     "visa_polygons_per_s": ("VISA alone, polygons/s", "polygons/s", PAPER_VISA_MAX,
-                            "VISA maximum, 15-pixel polygons (prediction)"),
+                            "VISA maximum, 15-pixel polygons (prediction)", (PAPER_VISA_MAX, "paper")),
     "polygons_per_s": ("overall throughput, polygons/s", "polygons/s", PAPER_POLYGONS_PER_S,
-                       "overall throughput (calibration: the 96-byte record)"),
+                       "overall throughput (calibration: the 96-byte record)", (PAPER_POLYGONS_PER_S, "paper")),
     "paramsets_per_link_s": ("parameter sets per busy second of the busiest link", "parameter sets/s",
-                             PAPER_PARAMSETS_PER_S, "parameter sets MANNA transfers per second (prediction)"),
-    "visa_to_overall": ("VISA alone / overall throughput", "x", CLAIM_FACTOR,
-                        f"the claim's factor: more than {CLAIM_FACTOR:g}"),
+                             PAPER_PARAMSETS_PER_S, "parameter sets MANNA transfers per second (prediction)",
+                             (PAPER_PARAMSETS_PER_S, "paper")),
+    # the paper states no ratio: the claim's threshold is a line, not a paper value
+    "visa_to_overall": ("VISA alone / overall throughput", "x", None,
+                        f"the claim's factor: more than {CLAIM_FACTOR:g}", (CLAIM_FACTOR, "the claim: more than")),
 }
 RESULT_COLUMNS = ("polygons_per_s", "bottleneck", "paramsets_per_link_s", "visa_polygons_per_s",
                   "visa_to_overall", "claim", "wall_s", "error")
@@ -169,7 +172,7 @@ def sensitivity_study(config, out, overrides=(), samples: int = 32, seed: int = 
     joint = [r for r in ok if r["kind"] == "joint"]
     units = {r["key"]: r["unit"] for r in model_constants()}
     figures = {}
-    for fig, (label, unit, paper, row) in FIGURES.items():
+    for fig, (label, unit, paper, row, ref) in FIGURES.items():
         lo, hi = bands.band(ok, fig)
         tor = bands.tornado(ok, consts, fig)
         top = tor[0] if tor and tor[0]["swing"] > 0 else None
@@ -178,7 +181,7 @@ def sensitivity_study(config, out, overrides=(), samples: int = 32, seed: int = 
                         "band": [lo, hi], "moves_most": None if top is None else top["key"],
                         "swing": 0.0 if top is None else top["swing"], "tornado": tor}
         if chart and baseline is not None:
-            chart_tornado(out / f"tornado-{fig}.png", label, unit, baseline[fig], tor, (lo, hi), paper,
+            chart_tornado(out / f"tornado-{fig}.png", label, unit, baseline[fig], tor, (lo, hi), ref,
                           f"{Path(config).name if config else 'defaults'}: {len(ok)} points, "
                           f"band over {len(consts)} assumed constants",
                           fmt_const=lambda key, v: fmt(v, units[key]))
@@ -192,7 +195,7 @@ def sensitivity_study(config, out, overrides=(), samples: int = 32, seed: int = 
         "claim": {"text": f"at {bw / 1e6:g} MB/s the MANNA->VISA link is the bottleneck and VISA alone "
                           f"takes more than {CLAIM_FACTOR:g} x the overall rate",
                   "holds_at_baseline": None if baseline is None else bool(claim_holds(baseline)),
-                  "joint_samples": len(joint)},
+                  "threshold": CLAIM_FACTOR, "joint_samples": len(joint)},
         "claim_share": share,
         "points": len(rows), "failed": len(rows) - len(ok), "wall_s": wall,
     }
