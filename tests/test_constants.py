@@ -3,12 +3,14 @@ its config key (mannavisa.config SCHEMA prov, FIXED), the table
 docs/models.md shows and `mannavisa study constants [--json]`."""
 from __future__ import annotations
 
+import dataclasses
 import json
 import re
 from pathlib import Path
 
 import pytest
 
+from mannavisa import docgen
 from mannavisa.cli import main
 from mannavisa.config import FIXED, PROVENANCES, SCHEMA, load_config, model_constants
 from mannavisa.studies import constants as C
@@ -28,26 +30,62 @@ def test_every_model_key_has_a_provenance():
             assert k not in CHOICES
 
 
-@pytest.mark.parametrize("row", model_constants(), ids=lambda r: r["key"])
-def test_provenance_is_complete(row):
-    assert row["provenance"] in PROVENANCES
-    assert len(row["source"]) > 20
-    if row["provenance"] == "paper":
-        assert re.search(r"sec\. \d|Figure \d", row["source"]), row["source"]
-    if row["provenance"] == "derived":
-        # which paper figure, by which arithmetic
-        assert re.search(r"sec\. \d|Figure \d", row["source"])
-        assert re.search(r"=\s*\d|\d\s*[/x-]\s*\d", row["source"]), row["source"]
-    if row["provenance"] == "assumed":
-        lo, hi, v = row["lo"], row["hi"], row["value"]
-        assert lo is not None and hi is not None and lo <= v <= hi and lo < hi
-        assert re.search(r"\b(lo|hi)\b", row["source"]), row["source"]      # why the range ends
-        if row["config_key"]:
+def problems(row: dict) -> list[str]:
+    """What is missing from a constant's provenance (empty: complete)."""
+    out = []
+    src = row.get("source") or ""
+    kind = row.get("provenance")
+    if kind not in PROVENANCES:
+        out.append(f"provenance {kind!r}")
+    if len(src) <= 20:
+        out.append("source too short")
+    if kind in ("paper", "derived") and not re.search(r"sec\. \d|Figure \d", src):
+        out.append("no section or figure of the paper")
+    if kind == "derived" and not re.search(r"=\s*\d|\d\s*[/x-]\s*\d", src):
+        out.append("no arithmetic")               # from which figure, by which arithmetic
+    if kind == "assumed":
+        lo, hi, v = row.get("lo"), row.get("hi"), row.get("value")
+        if lo is None or hi is None:
+            out.append("no range")
+        elif not (lo <= v <= hi and lo < hi):
+            out.append(f"value {v} outside or range empty {lo} .. {hi}")
+        if not re.search(r"\b(lo|hi)\b", src):
+            out.append("no reason for the range's ends")
+        if row.get("config_key") and lo is not None and hi is not None:
             key = SCHEMA[row["key"]]
             for end in (lo, hi):      # both ends are values the config takes
-                assert key.check is None or key.check(end) is None, (row["key"], end)
-    else:
-        assert "lo" not in row and "hi" not in row
+                if key.check is not None and key.check(end) is not None:
+                    out.append(f"the config refuses {end}")
+    elif "lo" in row or "hi" in row:
+        out.append("a range on a constant that is not assumed")
+    return out
+
+
+@pytest.mark.parametrize("row", model_constants(), ids=lambda r: r["key"])
+def test_provenance_is_complete(row):
+    assert problems(row) == []
+
+
+GOOD = {"key": "visa.si_fifo_depth", "value": 16, "provenance": "assumed", "config_key": True,
+        "source": "a FIFO of sixteen spans; lo 2 the least, hi 256 a FIFO chip", "lo": 2, "hi": 256}
+
+
+@pytest.mark.parametrize("slip, drop, why", [
+    ({"provenance": "guessed"}, (), "provenance"),
+    ({"provenance": "paper", "source": "the paper says so, somewhere in it"}, ("lo", "hi"), "section"),
+    ({"provenance": "derived", "source": "sec. 5: from the initialisation time"}, ("lo", "hi"), "arithmetic"),
+    ({"provenance": "paper", "source": "sec. 3.2: sixteen entries, stated"}, (), "not assumed"),
+    ({}, ("lo",), "no range"),
+    ({"value": 512}, (), "outside"),
+    ({"lo": 16, "hi": 16}, (), "range empty"),
+    ({"source": "a FIFO of sixteen spans, a common part"}, (), "reason for the range"),
+    ({"lo": 0}, (), "refuses 0"),
+])
+def test_provenance_check_catches_planted_slips(slip, drop, why):
+    """The check above fails on each way a provenance can be incomplete."""
+    assert problems(GOOD) == []
+    row = {k: v for k, v in {**GOOD, **slip}.items() if k not in drop}
+    assert any(why in p for p in problems(row)), problems(row)
 
 
 def test_fixed_values_are_the_layers_own():
@@ -65,13 +103,34 @@ def test_fixed_values_are_the_layers_own():
 
 
 def test_docs_show_the_registry():
-    """docs/models.md holds the generated tables verbatim (regenerate with
-    `mannavisa study constants --markdown`)."""
+    """docs/models.md holds the generated tables verbatim, in the block
+    mannavisa.docgen writes (regenerate: python -m mannavisa.docgen)."""
     doc = (DOCS / "models.md").read_text()
     table = C.markdown()
-    assert table in doc
+    assert docgen.BLOCKS["docs/models.md"]["model constants"] is C.markdown
+    assert docgen.expected("docs/models.md", doc) == doc
+    assert f"{docgen.BEGIN.format(name='model constants')}\n{table}\n" in doc
     for r in model_constants():
         assert f"`{r['key']}`" in table
+
+
+def test_a_stale_constant_table_is_caught(monkeypatch, tmp_path, capsys):
+    """Code and doc cannot drift: a default changed in the schema, or a
+    value edited in the doc, makes docgen --check fail."""
+    doc = (DOCS / "models.md").read_text()
+    edited = doc.replace("| `visa.si_fifo_depth` | 16 spans |", "| `visa.si_fifo_depth` | 8 spans |")
+    assert edited != doc and docgen.expected("docs/models.md", edited) == doc
+    monkeypatch.setitem(SCHEMA, "visa.si_fifo_depth", dataclasses.replace(SCHEMA["visa.si_fifo_depth"], default=32))
+    assert "| `visa.si_fifo_depth` | 32 spans |" in C.markdown()
+    assert docgen.expected("docs/models.md", doc) != doc
+    for rel in docgen.BLOCKS:
+        (tmp_path / rel).parent.mkdir(parents=True, exist_ok=True)
+        (tmp_path / rel).write_text((DOCS.parent / rel).read_text())
+    monkeypatch.setattr(docgen, "ROOT", tmp_path)
+    assert docgen.main(["--check"]) == 1
+    assert "docs/models.md" in capsys.readouterr().err
+    assert docgen.main([]) == 0 and docgen.main(["--check"]) == 0      # rewritten
+    assert "| `visa.si_fifo_depth` | 32 spans |" in (tmp_path / "docs/models.md").read_text()
 
 
 def test_cli_study_constants_json(capsys):

@@ -114,6 +114,8 @@ def test_study_outputs(tmp_path, capsys):
     assert "claim_share" in text and "VISA alone" in text
     cols, rows = _csv(out / "results.csv")
     assert cols[:2] == ["kind", "label"] and cols[2:5] == only and cols[-1] == "error"
+    assert set(cols) - set(only) <= set(S.RESULT_DOC)          # docs/outputs.md lists them
+    assert all(json.loads(r["config"])["visa"]["si_fifo_depth"] == int(r["visa.si_fifo_depth"]) for r in rows)
     kinds = [r["kind"] for r in rows]
     # baseline, 1 + 2 + 2 one-at-a-time ends (si_clocks' hi is its default), 2 joint, corners
     assert kinds[:8] == ["baseline"] + ["oat"] * 5 + ["joint"] * 2
@@ -122,6 +124,13 @@ def test_study_outputs(tmp_path, capsys):
     assert {r["visa.si_fifo_depth"] for r in rows if r["kind"] == "oat"} >= {"2", "64"}
     s = json.loads((out / "summary.json").read_text())
     assert [c["key"] for c in s["constants"]] == only
+    assert set(s) == set(S.SUMMARY_DOC) and s["provenance"]["config"]["display"]["width"] == 160
+    # timing only: no frame images, only the charts and the two files
+    assert sorted(p.name for p in out.iterdir()) == sorted(
+        ["results.csv", "summary.json"] + [f"tornado-{fig}.png" for fig in S.FIGURES])
+    # the paper states no ratio: the claim's factor is a threshold, not a paper value
+    assert s["figures"]["visa_to_overall"]["paper"] is None and s["claim"]["threshold"] == 4.0
+    assert s["figures"]["visa_polygons_per_s"]["paper"] == 2.4e6
     assert s["points"] == len(rows) and s["failed"] == 0
     for fig in S.FIGURES:
         f = s["figures"][fig]
@@ -152,3 +161,16 @@ def test_study_outputs(tmp_path, capsys):
 def test_failed_point_is_a_row(tmp_path):
     row = S.point_row(MONO, SMALL, "oat", "x", ["visa.bank_fifo=0"], 1)
     assert "visa.bank_fifo" in row["error"]
+    assert row["config"] == "" and "polygons_per_s" not in row
+
+
+@pytest.mark.parametrize("row, holds", [
+    ({"bottleneck": "link", "visa_to_overall": 4.6}, True),
+    ({"bottleneck": "link", "visa_to_overall": 4.0}, False),        # more than four times
+    ({"bottleneck": "link", "visa_to_overall": 3.07}, False),
+    ({"bottleneck": "manna", "visa_to_overall": 6.0}, False),       # the link does not limit
+    ({"bottleneck": "link", "visa_to_overall": float("nan")}, False),
+    ({"error": "boom"}, False),
+])
+def test_claim_holds_only_when_both_halves_do(row, holds):
+    assert S.claim_holds(row) is holds

@@ -114,6 +114,40 @@ def test_every_paper_figure_is_checked(paper):
         assert ("role" in r) == (r["paper"] is not None), n
     for c in (2, 4):
         assert paper[f"paper's machine -> {c} VISA ({PT.OUTPUTS[c]}) aggregate"]["paper"] is None
+    stated = {(v, sec) for v, sec, _ in PT.PAPER_FIGURES.values()}
+    for n, r in paper.items():
+        if r["paper"] is not None:
+            assert (r["paper"], r["paper_source"]) in stated, n
+
+
+def test_the_paper_column_takes_only_stated_figures():
+    """A row names its paper figure from PAPER_FIGURES; a number (like the
+    1.04 M for 2 VISA the paper never states) is refused, so are a paper
+    row without a role, a calibration that names no constant, a prediction
+    without its band and a role on a row without a paper value."""
+    r = PT._row("x", 2.0e6, "visa_max", "polygons/s", role="prediction", band=(1e6, 3e6))
+    assert r["paper"] == 2.4e6 and r["paper_source"] == "sec. 2, sec. 7" and r["band_lo"] == 1e6
+    for kw in ({"paper": 1.04e6, "role": "prediction", "band": (1, 2)},
+               {"paper": 2.4e6, "role": "prediction", "band": (1, 2)},
+               {"paper": "visa_2x", "role": "prediction", "band": (1, 2)},
+               {"paper": "visa_max"},
+               {"paper": "visa_max", "role": "calibration"},
+               {"paper": "visa_max", "role": "prediction"},
+               {"paper": "visa_max", "role": "prediction", "band": (3, 2)},
+               {"paper": None, "role": "prediction", "band": (1, 2)}):
+        kw = dict(kw)
+        with pytest.raises(ValueError):
+            PT._row("x", 1.0, kw.pop("paper"), "polygons/s", **kw)
+
+
+def test_paper_figures_are_what_docs_paper_states():
+    """Each figure a row compares with is in docs/paper.md, worded as the
+    registry says, in a row of that section."""
+    lines = (U.ROOT / "docs" / "paper.md").read_text().splitlines()
+    for name, (value, sec, words) in PT.PAPER_FIGURES.items():
+        hits = [ln for ln in lines if words in ln]
+        assert hits, (name, words)
+        assert any(part.strip() in ln for ln in hits for part in sec.split(",")), (name, sec)
 
 
 def test_paper_rows_shape_and_extra_rows(paper):
@@ -399,3 +433,12 @@ def test_limits_are_drawn_per_channel_count(tmp_path, monkeypatch):
     assert seen["stars"] == [round(520e3), round(1040e3)]
     assert "mono" in seen["legend"] and "stereo" in seen["legend"]
     _valid_png(tmp_path / "b.png")
+
+
+def test_the_160_node_wiring_is_called_an_extrapolation():
+    """configs/manna-160.toml and docs/models.md say that its wiring is
+    not the paper's."""
+    assert "extrapolation" in (U.ROOT / "configs" / "manna-160.toml").read_text()
+    models = (U.ROOT / "docs" / "models.md").read_text()
+    at = models.index("`configs/manna-160.toml`")
+    assert "extrapolation" in models[at:at + 200]

@@ -130,6 +130,12 @@ def test_the_fifo_effect_on_15_pixel_polygons():
     deep = rate("visa.si_clocks_per_scanline=4", "visa.si_fifo_depth=256")
     assert free > deep > one
     assert (deep - one) / (free - one) > 0.1, (free, deep, one)
+    # the effect is the SI's: with an SI that costs nothing (no scanline
+    # clocks, no register swap) the FIFO's depth changes nothing; the swap
+    # alone is what a one-entry FIFO cannot hide behind the PCC
+    idle = ["visa.si_clocks_per_scanline=0", "visa.t_triangle=0"]
+    assert rate(*idle, "visa.si_fifo_depth=1") == rate(*idle, "visa.si_fifo_depth=256") > free
+    assert rate("visa.si_clocks_per_scanline=0", "visa.si_fifo_depth=1") < free
 
 
 @pytest.mark.parametrize("shading", ["reflectance-map", "gouraud", "fast-phong"])

@@ -37,6 +37,7 @@ from pathlib import Path
 from ..config import load_config, model_constants
 from ..errors import UserError, describe_error
 from ..output import write_csv, write_json
+from ..provenance import CSV_COLUMNS, csv_fields, provenance
 from ..system.driver import FrameDriver
 from . import bands
 from .charts import chart_tornado
@@ -60,8 +61,51 @@ FIGURES = {
     "visa_to_overall": ("VISA alone / overall throughput", "x", None,
                         f"the claim's factor: more than {CLAIM_FACTOR:g}", (CLAIM_FACTOR, "the claim: more than")),
 }
-RESULT_COLUMNS = ("polygons_per_s", "bottleneck", "paramsets_per_link_s", "visa_polygons_per_s",
-                  "visa_to_overall", "claim", "wall_s", "error")
+#: results.csv: column -> meaning (docs/outputs.md); the swept constants'
+#: columns (SECTION.KEY) sit between "label" and "polygons_per_s"
+RESULT_DOC = {
+    "kind": "baseline (every constant at its default), oat (one constant at an end of its range), joint "
+            "(a seeded joint sample) or corner (every constant at the end that raised, resp. lowered, a figure)",
+    "label": "the point: defaults, KEY=lo / KEY=hi, sample N, or FIGURE max / min",
+    "SECTION.KEY": "one column per swept assumed constant: its value at the point (the default where the "
+                   "point leaves it)",
+    "polygons_per_s": "overall: parameter sets into the VISAs per second of virtual time (run --embedded path)",
+    "bottleneck": "the busiest resource of that run: link, manna, visa, frame-buffer or none",
+    "paramsets_per_link_s": "parameter sets per second of busy time of the busiest link",
+    "visa_polygons_per_s": "the first channel's VISA alone on frame 0: parameter sets per second of VISA "
+                           "time (FCM init and drain excluded), as study paper's 15-pixel row",
+    "visa_to_overall": "visa_polygons_per_s / polygons_per_s",
+    "claim": "True where the paper's claim holds at the point: the link is the bottleneck and "
+             "visa_to_overall > 4",
+    "wall_s": "wall-clock time of the point, s",
+    "mannavisa": "the emulator's version",
+    "commit": "git commit of the code (+modified when the checkout had changes); empty outside a git checkout",
+    "config": "the point's resolved config, one line of JSON",
+    "error": "why the point failed (empty when it ran)",
+}
+RESULT_COLUMNS = tuple(k for k in RESULT_DOC if k not in ("kind", "label", "SECTION.KEY"))
+assert RESULT_COLUMNS[-4:] == CSV_COLUMNS + ("error",)
+#: summary.json: key -> meaning (docs/outputs.md)
+SUMMARY_DOC = {
+    "config": "the config file given (null: the defaults)",
+    "overrides": "the --set overrides given",
+    "frames": "frames each point's distributed run renders",
+    "samples": "joint samples (--samples)",
+    "seed": "their seed (--seed)",
+    "link_bandwidth": "the config's system.link_bandwidth, bytes/s (the claim's rate)",
+    "constants": "the swept assumed constants: key, value (default), lo, hi",
+    "figures": "per figure (visa_polygons_per_s, polygons_per_s, paramsets_per_link_s, visa_to_overall): "
+               "label, unit, paper (the paper's value; null where it states none), paper_row, baseline, "
+               "band [lo, hi] over every point, moves_most (the constant of the largest one-at-a-time "
+               "swing; null when none moves it), swing, tornado (per constant: its ends, the figure there, "
+               "the swing)",
+    "claim": "text, threshold (4), holds_at_baseline, joint_samples",
+    "claim_share": "the share of joint samples in which the claim holds (null without joint samples)",
+    "points": "points run, failed points included",
+    "failed": "points that failed (their rows carry the error)",
+    "wall_s": "wall-clock time of the study, s",
+    "provenance": "version, commit, config file, overrides and the resolved base config, as in stats.json",
+}
 
 #: per worker process: (config, overrides) -> (the scene's mesh, the first
 #: channel's parameter sets of frame 0).  No swept constant changes either:
@@ -91,9 +135,11 @@ def point_row(config, overrides, kind, label, sets, frames) -> dict:
     result row (never raises: a failure is the row's error)."""
     row = {"kind": kind, "label": label}
     row.update(dict(s.split("=", 1) for s in sets))
+    row.update(csv_fields(None))
     try:
         t0 = time.perf_counter()
         cfg = load_config(config, list(overrides) + list(sets))
+        row.update(csv_fields(cfg))
         mesh, packed = _scene(config, overrides)
         o = run_figures(cfg, frames, shade=False, mesh=mesh)
         v = visa_rates(render_packed(cfg, packed))["polygons_per_s"]
@@ -198,7 +244,9 @@ def sensitivity_study(config, out, overrides=(), samples: int = 32, seed: int = 
                   "threshold": CLAIM_FACTOR, "joint_samples": len(joint)},
         "claim_share": share,
         "points": len(rows), "failed": len(rows) - len(ok), "wall_s": wall,
+        "provenance": provenance(base, config, overrides),
     }
+    assert set(summary) == set(SUMMARY_DOC)
     write_json(out / "summary.json", summary)
     return summary
 
