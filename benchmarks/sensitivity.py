@@ -5,8 +5,9 @@ study's timing-only points save.
     python benchmarks/sensitivity.py [--samples 32] [--jobs 2] [--repeat 3] [--skip-study] [--keep DIR]
 
 1. study: the whole command, interpreter start to exit, in a fresh
-   process, into a temporary directory; prints its wall time, the points
-   it ran and its summary lines.
+   process, into a temporary directory; prints its wall time, the CPU
+   time of its process tree (which machine load does not inflate), the
+   points it ran and its summary lines.
 2. point: one study point as the study runs it (the distributed
    emulation, 1 frame, and the VISA alone on frame 0, timing only, the
    worker's mesh, node shares and VISA-alone parameter sets reused),
@@ -18,6 +19,8 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
+import resource
 import statistics
 import subprocess
 import sys
@@ -34,13 +37,19 @@ def study(samples: int, jobs: int, keep: str | None) -> dict:
         out = Path(keep) if keep else Path(tmp) / "out"
         cmd = [sys.executable, "-m", "mannavisa.cli", "study", "sensitivity", str(CONFIG), "--out", str(out),
                "--samples", str(samples), "--jobs", str(jobs), "--force"]
+        r0 = resource.getrusage(resource.RUSAGE_CHILDREN)
         t0 = time.perf_counter()
         p = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True)
         wall = time.perf_counter() - t0
+        r1 = resource.getrusage(resource.RUSAGE_CHILDREN)
         if p.returncode != 0:
             raise SystemExit(f"study failed ({p.returncode}): {p.stderr.strip()}")
         s = json.loads((out / "summary.json").read_text())
-        return {"wall_s": wall, "points": s["points"], "failed": s["failed"], "stdout": p.stdout.strip()}
+        # CPU of the whole process tree (the pool's workers are waited for):
+        # what the study costs whatever else the machine runs
+        cpu = (r1.ru_utime - r0.ru_utime) + (r1.ru_stime - r0.ru_stime)
+        return {"wall_s": wall, "cpu_s": cpu, "points": s["points"], "failed": s["failed"],
+                "stdout": p.stdout.strip()}
 
 
 def point(case: str, out_dir: Path) -> float:
@@ -83,6 +92,9 @@ def main():
         print(f"study sensitivity configs/mono.toml --samples {a.samples} --jobs {a.jobs}: "
               f"{s['wall_s']:.1f} s wall, {s['points']} points ({s['failed']} failed); "
               f"target 180 s: {'met' if s['wall_s'] <= 180 else 'MISSED'}")
+        print(f"  CPU time of the process tree {s['cpu_s']:.1f} s (user + sys); load average at the end "
+              f"{os.getloadavg()[0]:.1f} on {os.cpu_count()} cores: on an idle machine the wall time is "
+              f"about CPU / jobs plus the serial parts")
         print("  " + s["stdout"].replace("\n", "\n  "))
     cases = ("image", "timing", "study")
     with tempfile.TemporaryDirectory(prefix="mv-sens-pt-") as tmp:
