@@ -1,0 +1,354 @@
+"""Mutation check: does the default test suite catch small slips?
+
+A curated list of small slips (one operator, one bound, one index) across
+the VISA stages (scanline initializer, normal vector shader and RM
+address, HLS->RGB, Z-filter with its frame counter, frame-buffer bank
+model), MANNA's setup (scalar and numba), the network's arbitration and
+the wire checks.  Each mutant is (file, exact original snippet,
+replacement).  For each one the tracked files of this tree are copied to a
+fresh directory (numba's cache lives in __pycache__ next to the sources,
+so the copy compiles its kernels anew and never sees a stale cache), the
+snippet is replaced, and the default suite runs there:
+
+    python -m pytest -q -x -p no:cacheprovider <every test file>
+
+with the copy first on PYTHONPATH (so the subprocesses the tests start,
+MPI ranks included, import the mutated copy, not the installed tree).
+The test files most likely to catch a mutant run first (the whole suite
+still runs if they do not), and -x stops at the first failure, so killed
+mutants are quick.  A mutant is killed when the suite fails (which test
+first), crashes or times out; it survives when the suite passes.  Row 0 is
+the unmutated copy: it must pass, or the harness proves nothing.
+
+    python benchmarks/mutants.py --list          # the mutants
+    python benchmarks/mutants.py --check         # every snippet occurs once (also a test)
+    python benchmarks/mutants.py --only 3,17     # some of them
+    python benchmarks/mutants.py                 # all: the table into docs/testing.md
+    python benchmarks/mutants.py --out m.csv     # ... and a CSV
+
+The full run takes one to two hours of CPU on the 2-core machine.
+"""
+from __future__ import annotations
+
+import argparse
+import csv
+import os
+import re
+import shutil
+import signal
+import subprocess
+import sys
+import tempfile
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+DOC = ROOT / "docs" / "testing.md"
+BEGIN, END = "<!-- mutants:begin -->", "<!-- mutants:end -->"
+
+
+@dataclass(frozen=True)
+class Mutant:
+    area: str
+    file: str
+    old: str
+    new: str
+    what: str
+    first: tuple[str, ...] = ()       # test files to run before the rest
+
+
+M = Mutant
+SCAN = ("test_reference.py", "test_raster.py", "test_hardening_props.py")
+SHADER = ("test_rm_addressing.py", "test_reference.py", "test_lazy_rm.py")
+ZF = ("test_zfilter.py", "test_reference.py", "test_stability_frame_counter.py")
+FB = ("test_framebuffer.py", "test_reference.py")
+SETUP = ("test_fastpath.py", "test_hardening_props.py", "test_raster.py")
+NET = ("test_network_links.py",)
+WIRE = ("test_network_wire.py", "test_protocol.py", "test_fuzz_inputs.py")
+
+MUTANTS: list[Mutant] = [
+    # ---- scanline initializer, PCC
+    M("SI", "visa/fast/scanline.py", "a = (xl - X_HALF + X_ONE - 1) >> X_FRAC",
+      "a = (xl - X_HALF + X_ONE) >> X_FRAC",
+      "kernel span: a centre exactly on the left edge left out (top-left rule broken)", SCAN),
+    M("SI", "visa/fast/scanline.py", "        return xl, xm, dxl, dxrl",
+      "        return xl, xm, dxl, dxll",
+      "kernel: the lower short edge takes the wrong slope register", SCAN),
+    M("PCC", "visa/fast/scanline.py", "zi = (z + (1 << (Z_FRAC - 1))) >> Z_FRAC",
+      "zi = z >> Z_FRAC", "kernel PCC z truncated instead of rounded to 24 bits", SCAN),
+    M("SI", "visa/scanline.py", 'xr, dxr = p["xm"], p["dxrl"]', 'xr, dxr = p["xm"], p["dxru"]',
+      "reference SI: lower part keeps the upper right slope", SCAN),
+    # ---- normal vector shader, Z-divider, RM address
+    M("shader", "visa/fast/normal_shader.py", "    v = acc >> N_SHIFT",
+      "    v = (acc + (1 << (N_SHIFT - 1))) >> N_SHIFT",
+      "kernel 16-bit shader path rounds instead of taking the top bits", SHADER),
+    M("shader", "visa/fast/kernel.py", "zlo = ((ax if ax > ay else ay) * zn_k) >> 16",
+      "zlo = ((ax if ax < ay else ay) * zn_k) >> 16",
+      "kernel rim clamp from min(|xn|, |yn|) instead of the max", SHADER),
+    M("shader", "visa/fast/kernel.py", "rm_touch[i2, i1] = 1", "rm_touch[i1, i2] = 1",
+      "kernel: lazy-RM touch map transposed", ("test_lazy_rm.py",) + SHADER),
+    M("shader", "visa/fast/normal_shader.py", "        return a >= ((q * zn) << sh)",
+      "        return a > ((q * zn) << sh)",
+      "cell cache: a quotient exactly on a cell boundary kept in the old cell", SHADER),
+    M("shader", "visa/fast/normal_shader.py", "    if q * zn > nn:\n        q -= 1",
+      "    if q * zn >= nn:\n        q -= 1",
+      "Z-divider: an exact quotient rounded one mantissa step down", SHADER),
+    M("shader", "visa/normal_shader.py", "idx = np.floor((np.arctan(q) / np.pi + 0.5) * rm_size)",
+      "idx = np.rint((np.arctan(q) / np.pi + 0.5) * rm_size)",
+      "arctan table rounds to the nearest cell instead of the cell containing the angle", SHADER),
+    M("shader", "visa/fast/kernel.py", "cg = hls[col, min(rms[rmi + 1, i2, i1], RM_ONE), 1]",
+      "cg = hls[col, min(rms[rmi + 2, i2, i1], RM_ONE), 1]",
+      "coloured light: green read from the blue RM", SHADER),
+    # ---- HLS -> RGB
+    M("HLS", "visa/hls.py", "    r = _value(m1, m2, h + 120.0)", "    r = _value(m1, m2, h - 120.0)",
+      "HLS->RGB: red computed at blue's hue offset", ("test_zfilter.py", "test_methods.py")),
+    M("HLS", "visa/hls.py", "    l = np.arange(fx.RM_ONE + 1) / fx.RM_ONE",
+      "    l = np.arange(fx.RM_ONE + 1) / (fx.RM_ONE + 1)",
+      "HLS table: 12-bit lightness scaled by 1/4096 instead of 1/4095", ("test_zfilter.py", "test_methods.py")),
+    # ---- Z-filter, frame counter memory
+    M("Z-filter", "visa/fast/kernel.py", "                                if zi >= zmem[p]:",
+      "                                if zi > zmem[p]:",
+      "kernel z test LESS turned into LESS-OR-EQUAL", ZF),
+    M("Z-filter", "visa/fast/kernel.py",
+      "                                zmem[p] = zi\n                                fcm[p] = fc",
+      "                                zmem[p] = zi", "kernel: a z write does not store FC in the FCM", ZF),
+    M("Z-filter", "visa/zfilter.py", "        if z < self.zmem[p]:", "        if z <= self.zmem[p]:",
+      "scalar Z-filter: LESS-OR-EQUAL", ZF),
+    M("FCM", "visa/zfilter.py", "        self.fc = (self.fc + 1) & ((1 << self.bits) - 1)",
+      "        self.fc = ((self.fc + 1) & ((1 << self.bits) - 1)) or 1",
+      "frame counter skips 0 after the wrap (only 2^bits - 1 values)", ZF),
+    M("FCM", "visa/fixedpoint.py", "    return (1 << fcm_bits) - 1", "    return 1 << fcm_bits",
+      "2^bits FCM segments: an entry can be as old as FC's period (stale z after the wrap)", ZF),
+    # ---- frame buffer, eight banks
+    M("banks", "visa/fast/framebuffer.py", "bk = (x + 4 * (row & 1)) & 7", "bk = (x + 3 * (row & 1)) & 7",
+      "kernel bank of an odd line 3 banks on instead of 4", FB),
+    M("banks", "visa/fast/framebuffer.py", "    bank_last[8] = t + t_fbw", "    bank_last[8] = t",
+      "image bus: no 25 ns displacement between writes", FB),
+    M("banks", "visa/fast/framebuffer.py", "    if hd == bank_ring.shape[1]:",
+      "    if hd >= bank_ring.shape[1] - 1:", "bank controller queue one write shorter", FB),
+    M("banks", "visa/framebuffer.py", "        half = self.color[self.back]",
+      "        half = self.color[self.front]", "frame-buffer clear wipes the shown half", FB),
+    # ---- MANNA setup (scalar)
+    M("setup", "manna/setup.py", "    ok = area2 < 0\n", "    ok = area2 <= 0\n",
+      "setup keeps zero-area triangles", SETUP),
+    M("setup", "manna/setup.py", "    return -((-(ys - (fx.SUBPIXEL >> 1))) >> SP)",
+      "    return (ys - (fx.SUBPIXEL >> 1)) >> SP", "first row by floor instead of ceil", SETUP),
+    M("setup", "manna/setup.py", "    slope = (2 * num + safe) // (2 * safe)",
+      "    slope = num // safe", "edge slope truncated instead of rounded to nearest", SETUP),
+    M("setup", "manna/setup.py", "    over = (v < lo) | (v > hi)", "    over = v < lo",
+      "saturation to the top of a register not counted", SETUP),
+    # ---- MANNA setup (numba)
+    M("setup", "manna/fast/setup.py", "    return -((HALF_SUB - ys) >> SP)",
+      "    return -((HALF_SUB - ys + 1) >> SP)", "fast setup: a vertex on a row centre starts a row late",
+      SETUP),
+    M("setup", "manna/fast/setup.py", "        elif r >= b:\n            q += 1", "        elif r > b:\n            q += 1",
+      "fast setup floor division: remainder equal to the divisor not corrected", SETUP),
+    M("setup", "manna/fast/setup.py", "            if kk > 0:\n                nresc += 1",
+      "            if kk > 1:\n                nresc += 1",
+      "fast setup: normal planes up to 2x over s1.30 not rescaled", SETUP),
+    M("setup", "manna/fast/setup.py", "                cs += (v & 0xFFFF) + (v >> 16)",
+      "                cs += v & 0xFFFF", "fast pack: checksum over the low halfwords only", SETUP),
+    # ---- network arbitration
+    M("network", "network/model/links.py",
+      "            tail[p] = -1\n        waiting -= 1\n        ptr = p + 1 if p + 1 < nports else 0",
+      "            tail[p] = -1\n        waiting -= 1\n        ptr = p", "numba round robin: the granted port keeps priority", NET),
+    M("network", "network/model/links.py", "    end = S + np.maximum.accumulate(arrive - (S - dur))",
+      "    end = S + np.maximum.accumulate(arrive - S)", "FIFO link: a message's own duration dropped", NET),
+    M("network", "network/model/links.py", "            rr[L] = (p + 1) % n", "            rr[L] = p",
+      "event solver: round-robin pointer not advanced", NET),
+    M("network", "network/model/links.py",
+      "arr[(r, k + 1)] = np.maximum(st + lat, st + d_here + lat - d_next)",
+      "arr[(r, k + 1)] = st + lat", "sweep solver: cut-through ignores a slower upstream hop", NET),
+    # ---- wire checks
+    M("wire", "network/host/wire.py", "    if pos != n:\n", "    if pos > n:\n",
+      "decoder: trailing bytes after the envelope accepted", WIRE),
+    M("wire", "network/host/wire.py", '            raise _Bad(f"{kind}: unexpected field {f!r}")',
+      "            pass", "decoder: unknown body fields accepted", WIRE),
+    M("wire", "mannavisa/system/protocol.py", "    if type(k) is int and k not in (1, 3):",
+      "    if type(k) is int and k not in (1, 2, 3):", "rm_block: two maps (neither L nor RGB) accepted", WIRE),
+    M("wire", "mannavisa/system/protocol.py",
+      "            if b[\"side\"] is None and b[\"n\"] and (paramset.mode_of(ctrl) == MODE_PHONG).any():",
+      "            if False:", "phong sets without side data accepted (bug 8 back)", WIRE),
+]
+
+
+def tracked_files(root: Path) -> list[str]:
+    out = subprocess.run(["git", "ls-files", "-z"], cwd=root, capture_output=True, check=True).stdout
+    return [p for p in out.decode().split("\0") if p]
+
+
+def check(root: Path = ROOT) -> list[str]:
+    """Problems with the list: a snippet that does not occur exactly once."""
+    probs = []
+    for i, m in enumerate(MUTANTS, 1):
+        p = root / m.file
+        if not p.exists():
+            probs.append(f"{i}: {m.file} missing")
+            continue
+        n = p.read_text().count(m.old)
+        if n != 1:
+            probs.append(f"{i}: {m.file}: snippet occurs {n} times: {m.old!r:.80}")
+        if m.old == m.new:
+            probs.append(f"{i}: replacement equals the original")
+    return probs
+
+
+def make_copy(dest: Path, mutant: Mutant | None, src_root: Path = ROOT) -> None:
+    """The tracked files of src_root (the tree as it is, edits included) in
+    dest, without any __pycache__; then the mutant applied."""
+    for rel in tracked_files(ROOT):
+        src = src_root / rel
+        if not src.is_file():
+            continue
+        d = dest / rel
+        d.parent.mkdir(parents=True, exist_ok=True)
+        shutil.copyfile(src, d)
+    if mutant is not None:
+        p = dest / mutant.file
+        text = p.read_text()
+        assert text.count(mutant.old) == 1, mutant
+        p.write_text(text.replace(mutant.old, mutant.new))
+
+
+def test_order(copy: Path, first=()) -> list[str]:
+    files = sorted(p.name for p in (copy / "tests").glob("test_*.py"))
+    head = [f for f in first if f in files]
+    return [f"tests/{f}" for f in head + [f for f in files if f not in head]]
+
+
+_FAILED = re.compile(r"^(?:FAILED|ERROR) (tests/\S+?)(?: - |$)", re.M)
+_CRASH = re.compile(r'File "[^"]*/(tests/test_\w+\.py)", line \d+ in (test_\w+)')
+_PASSED = re.compile(r"^=*\s*(\d+) passed", re.M)
+
+
+def run_one(idx: int, mutant: Mutant | None, base: Path, timeout: float, snapshot: Path) -> dict:
+    copy = base / f"m{idx:02d}"
+    if copy.exists():
+        shutil.rmtree(copy)
+    make_copy(copy, mutant, snapshot)
+    env = dict(os.environ)
+    env["PYTHONPATH"] = os.pathsep.join([str(copy), *filter(None, [env.get("PYTHONPATH")])])
+    env.pop("HARDENING_EXAMPLES", None)
+    env.pop("NUMBA_CACHE_DIR", None)
+    cmd = [sys.executable, "-m", "pytest", "-q", "-x", "-p", "no:cacheprovider",
+           *test_order(copy, mutant.first if mutant else ())]
+    t0 = time.monotonic()
+    proc = subprocess.Popen(cmd, cwd=copy, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                            text=True, stdin=subprocess.DEVNULL, start_new_session=True)
+    try:
+        out, _ = proc.communicate(timeout=timeout)
+        rc = proc.returncode
+    except subprocess.TimeoutExpired:
+        os.killpg(proc.pid, signal.SIGKILL)
+        out, _ = proc.communicate()
+        rc = None
+    wall = time.monotonic() - t0
+    (base / f"m{idx:02d}.log").write_text(out)
+    if rc == 0:
+        verdict, by = "survived", ""
+        m = _PASSED.search(out)
+        by = f"{m.group(1)} passed" if m else ""
+    elif rc is None:
+        verdict, by = "killed", f"timeout after {timeout:.0f} s"
+    else:
+        f = _FAILED.search(out)
+        c = _CRASH.findall(out)
+        if f:
+            verdict, by = "killed", f.group(1)
+        elif c:
+            verdict, by = "killed", f"{c[-1][0]}::{c[-1][1]} (crash, exit {rc})"
+        else:
+            verdict, by = "killed", f"exit {rc} (no failing test named: see the log)"
+    shutil.rmtree(copy, ignore_errors=True)
+    return {"id": idx, "area": mutant.area if mutant else "-", "file": mutant.file if mutant else "-",
+            "what": mutant.what if mutant else "unmutated copy (must pass)",
+            "verdict": verdict, "by": by, "wall_s": round(wall, 1)}
+
+
+def table_markdown(rows: list[dict], wall: float, tree: str = "") -> str:
+    lines = ["| # | area | file | slip | result | first failing test | s |", "|---|---|---|---|---|---|---|"]
+    for r in rows:
+        lines.append(f"| {r['id']} | {r['area']} | `{r['file']}` | {r['what']} | {r['verdict']} | "
+                     f"{r['by'].replace('|', '/')} | {r['wall_s']:.0f} |")
+    killed = sum(r["verdict"] == "killed" for r in rows if r["id"])
+    n = sum(1 for r in rows if r["id"])
+    lines.append("")
+    lines.append(f"{killed} of {n} mutants killed; wall time of the run {wall / 60:.0f} min "
+                 f"(`python benchmarks/mutants.py`, tree {tree}, {time.strftime('%Y-%m-%d')}).")
+    return "\n".join(lines)
+
+
+def write_doc(md: str) -> None:
+    text = DOC.read_text() if DOC.exists() else f"{BEGIN}\n{END}\n"
+    if BEGIN not in text or END not in text:
+        raise SystemExit(f"{DOC} has no {BEGIN} ... {END} markers")
+    a, rest = text.split(BEGIN, 1)
+    _, b = rest.split(END, 1)
+    tmp = DOC.with_suffix(".md.tmp")
+    tmp.write_text(f"{a}{BEGIN}\n{md}\n{END}{b}")
+    os.replace(tmp, DOC)
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--list", action="store_true", help="list the mutants and exit")
+    ap.add_argument("--check", action="store_true", help="check every snippet occurs once and exit")
+    ap.add_argument("--only", default="", help="comma-separated mutant numbers (0: the unmutated copy)")
+    ap.add_argument("--no-baseline", action="store_true", help="skip row 0, the unmutated copy")
+    ap.add_argument("--timeout", type=float, default=1800.0, help="seconds per mutant (default 1800)")
+    ap.add_argument("--out", help="also write the results as CSV")
+    ap.add_argument("--keep", help="directory for the copies and logs (default: a temporary one)")
+    args = ap.parse_args(argv)
+    if args.list:
+        for i, m in enumerate(MUTANTS, 1):
+            print(f"{i:3d}  {m.area:8s} {m.file:32s} {m.what}")
+        return 0
+    probs = check()
+    if probs or args.check:
+        print("\n".join(probs) if probs else f"{len(MUTANTS)} mutants, every snippet occurs once")
+        return 1 if probs else 0
+    ids = ([int(x) for x in args.only.split(",") if x.strip()] if args.only
+           else ([] if args.no_baseline else [0]) + list(range(1, len(MUTANTS) + 1)))
+    base = Path(args.keep) if args.keep else Path(tempfile.mkdtemp(prefix="mutants-"))
+    base.mkdir(parents=True, exist_ok=True)
+    # the tests find the shared meshes at <repo>/../shared
+    shared = ROOT.parent / "shared"
+    if shared.is_dir() and not (base / "shared").exists():
+        (base / "shared").symlink_to(shared)
+    # one snapshot of the tree at the start: edits made while the run goes
+    # on do not reach later mutants
+    snapshot = base / "snapshot"
+    if snapshot.exists():
+        shutil.rmtree(snapshot)
+    make_copy(snapshot, None)
+    head = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=ROOT, capture_output=True,
+                          text=True).stdout.strip()
+    dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], cwd=ROOT,
+                           capture_output=True, text=True).stdout.strip()
+    print(f"tree {head}{' + uncommitted edits' if dirty else ''}; copies in {base}", flush=True)
+    t0 = time.monotonic()
+    rows = []
+    for i in ids:
+        r = run_one(i, MUTANTS[i - 1] if i else None, base, args.timeout, snapshot)
+        rows.append(r)
+        print(f"{r['id']:3d} {r['verdict']:8s} {r['wall_s']:7.1f} s  {r['what']}  [{r['by']}]", flush=True)
+    wall = time.monotonic() - t0
+    md = table_markdown(rows, wall, head + (" + edits" if dirty else ""))
+    print(md)
+    if args.out:
+        with open(args.out, "w", newline="") as f:
+            w = csv.DictWriter(f, fieldnames=list(rows[0]))
+            w.writeheader()
+            w.writerows(rows)
+    full = not args.only
+    if full:
+        write_doc(md)
+    bad = [r for r in rows if (r["id"] == 0 and r["verdict"] != "survived")
+           or (r["id"] and r["verdict"] == "survived")]
+    print(f"wall {wall:.0f} s; {len(bad)} row(s) need attention (baseline failing or mutant surviving)")
+    return 1 if bad else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
