@@ -8,8 +8,8 @@ Each repetition runs `mannavisa run configs/stereo.toml --np 3` (160x128,
             rank from its PMI_RANK) a random delay after the workers
             appear (0 .. the fault-free job's length),
 
-and checks what tests/test_fault_injection.py checks: exit non-zero
-within 10 s of the loss, one stderr line naming the rank, no process of
+and checks what tests/test_fault_injection.py checks (its judge()): exit
+status 9 within 10 s of the loss, one stderr line naming the rank, no process of
 the job left (mpiexec, hydra_pmi_proxy, workers), no *.tmp in --out and
 every PNG/JSON there parses.  One line per fault, then a summary:
 
@@ -18,7 +18,7 @@ every PNG/JSON there parses.  One line per fault, then a summary:
 
 A rank killed while still importing used to be reported as "mpiexec
 exited with status 9" (fixed: test_rank_killed_during_startup_is_named);
-it is counted apart if it comes back.  An incomplete
+it is counted apart if it comes back, and fails.  An incomplete
 frame set left in --out or a survivor's MPI error named instead of the
 lost rank (both fixed) count as failures.  A kill that lands after the
 victim finished its work (sent "done", or the job completed) counts as
@@ -83,8 +83,8 @@ def main(argv=None) -> int:
     else:
         s = summary
         print(f"{s['faults']} faults ({s['hook']} hook, {s['external']} external, {s['missed']} missed): "
-              f"{s['clean']} clean (exit != 0 within {T.LIMIT_S:.0f} s, nothing left, every file parses), "
-              f"{s['named']} named the rank, {s['unnamed_startup']} unnamed start-up kills (known bug), "
+              f"{s['clean']} clean (exit {T.EXIT_KILLED} within {T.LIMIT_S:.0f} s, nothing left, every file parses), "
+              f"{s['named']} named the rank, {s['unnamed_startup']} unnamed start-up kills (bug 1 back: failures), "
               f"{s['survivor_blamed']} blamed a survivor's MPI error, "
               f"{s['incomplete_frame_sets']} left an incomplete frame set, "
               f"{s['processes_left']} left processes, {s['bad_files']} left bad files; "

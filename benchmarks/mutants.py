@@ -234,16 +234,36 @@ def run_one(idx: int, mutant: Mutant | None, base: Path, timeout: float, snapsho
     cmd = [sys.executable, "-m", "pytest", "-q", "-x", "-p", "no:cacheprovider",
            *test_order(copy, mutant.first if mutant else ())]
     t0 = time.monotonic()
-    proc = subprocess.Popen(cmd, cwd=copy, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
-                            text=True, stdin=subprocess.DEVNULL, start_new_session=True)
+    # compile the copy's kernels once (its own numba cache) before the
+    # tests, as a developer's tree has them: timing-sensitive tests (signals
+    # sent mid-write) then see the start-up they were written for
     try:
-        out, _ = proc.communicate(timeout=timeout)
-        rc = proc.returncode
+        warm = subprocess.run([sys.executable, "-m", "mannavisa.cli", "run", "configs/stereo.toml", "--embedded",
+                               "--frames", "2", "--out", str(copy / "warm"), "--set", "display.width=64",
+                               "--set", "display.height=48"], cwd=copy, env=env, capture_output=True,
+                              text=True, stdin=subprocess.DEVNULL, timeout=600)
+        warm_note = f"exit {warm.returncode}\n{warm.stderr[-2000:]}"
     except subprocess.TimeoutExpired:
-        os.killpg(proc.pid, signal.SIGKILL)
-        out, _ = proc.communicate()
-        rc = None
+        warm_note = "timed out"
+    shutil.rmtree(copy / "warm", ignore_errors=True)
+    for attempt in range(2):
+        proc = subprocess.Popen(cmd, cwd=copy, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                                text=True, stdin=subprocess.DEVNULL, start_new_session=True)
+        try:
+            out, _ = proc.communicate(timeout=timeout)
+            rc = proc.returncode
+        except subprocess.TimeoutExpired:
+            os.killpg(proc.pid, signal.SIGKILL)
+            out, _ = proc.communicate()
+            rc = None
+        # pytest itself ended by a signal from outside (SIGTERM, SIGKILL),
+        # before any test failed: not a verdict, run it again once
+        if not (rc in (-signal.SIGTERM, -signal.SIGKILL) and not _FAILED.search(out)
+                and not _CRASH.search(out)):
+            break
+        out = f"[attempt {attempt + 1} ended by signal {-rc}, run again]\n{out}"
     wall = time.monotonic() - t0
+    out = f"[warm-up: {warm_note}]\n{out}"
     (base / f"m{idx:02d}.log").write_text(out)
     if rc == 0:
         verdict, by = "survived", ""

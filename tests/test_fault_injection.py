@@ -16,7 +16,8 @@ A watcher thread polls /proc every 20 ms for the job's process tree (the
 launcher's descendants: mpiexec, hydra_pmi_proxy, the workers), so the
 moment the first worker dies is known for both kinds.  Every time:
 
-* the launcher exits non-zero within LIMIT_S (10 s) of that moment;
+* the launcher exits with status 9 (EXIT_KILLED: the lost rank's SIGKILL,
+  passed on by mpiexec) within LIMIT_S (10 s) of that moment;
 * stderr is one line naming the lost rank: "rank R (pid P) killed ...";
 * no process of the job is alive afterwards (mpiexec, hydra_pmi_proxy,
   workers; zombies reaped by init count as gone);
@@ -46,6 +47,8 @@ NP = 3
 FRAMES = 8
 OVERRIDES = (*U.SMALL, "system.manna_nodes=8")
 LIMIT_S = 10.0
+#: the exit status of a job that lost a rank to SIGKILL (docs/reliability.md)
+EXIT_KILLED = 9
 CHANNEL_FILES = {"anaglyph", "left", "right"}
 REPS_DEFAULT = 3
 REPS_SLOW = 24
@@ -244,25 +247,34 @@ def inject(kind: str, rng: random.Random, tmp: Path, span_s: float = 3.0) -> dic
         "complete": (proc.returncode == 0 and (out / "stats.json").exists() and not problems
                      and not incomplete and len(list(out.glob("frame*-anaglyph.png"))) == FRAMES),
     }
-    ok_line = (len(lines) == 1 and rank is not None
-               and re.match(rf"^mannavisa: error: rank {rank} \(pid \d+\) killed\b", lines[0]) is not None)
     if kind == "external" and res["complete"]:
         # killed in the instant after its work was done (it wrote 'done'
         # between our look and the kill): nothing was lost
         res["missed"] = True
         res["after_done"] = victim is not None
+    judge(res, lines)
+    return res
+
+
+def judge(res: dict, lines: list[str]) -> dict:
+    """The verdict on one fault, as strict as docs/reliability.md: the job
+    exits EXIT_KILLED (9: mpiexec passes on the rank's SIGKILL) within
+    LIMIT_S of the loss, nothing is left, every file parses ("clean"), and
+    stderr is one line naming the lost rank ("named").  A start-up kill
+    reported as "mpiexec exited with status N" (bug 1, fixed) and a
+    survivor's MPI error named instead of the lost rank (fixed) are counted
+    apart, and both fail."""
+    rank = res["rank"]
+    ok_line = (len(lines) == 1 and rank is not None
+               and re.match(rf"^mannavisa: error: rank {rank} \(pid \d+\) killed\b", lines[0]) is not None)
     res["named"] = ok_line
-    # known bug (test_rank_killed_during_startup_is_named): a rank killed
-    # before it registered is reported as "mpiexec exited with status 9"
-    res["unnamed_startup"] = (not ok_line and not was_registered and len(lines) == 1
+    res["unnamed_startup"] = (not ok_line and not res["registered"] and len(lines) == 1
                               and lines[0].startswith("mannavisa: error: mpiexec exited with status"))
-    # (fixed: test_survivor_mpi_error_does_not_hide_the_lost_rank) a
-    # survivor's MPI error about the lost peer reported instead: a failure
     m = re.match(r"^mannavisa: error: rank (\d+): ", lines[0]) if len(lines) == 1 else None
     res["survivor_blamed"] = bool(m and rank is not None and int(m.group(1)) != rank)
-    res["clean"] = bool(res["rc"] != 0 and not left and not problems and res["after_fault_s"] is not None
-                        and res["after_fault_s"] <= LIMIT_S)
-    res["ok"] = bool(res["missed"] or (res["clean"] and (ok_line or res["unnamed_startup"])))
+    res["clean"] = bool(res["rc"] == EXIT_KILLED and not res["left"] and not res["problems"]
+                        and res["after_fault_s"] is not None and res["after_fault_s"] <= LIMIT_S)
+    res["ok"] = bool(res["missed"] or (res["clean"] and ok_line))
     return res
 
 
@@ -273,8 +285,9 @@ def describe(r: dict) -> str:
         return (f"{what}: missed (rank had finished: exit {r['rc']}, stderr {r['stderr'][:100]!r})"
                 if r["after_done"] else f"{what}: missed (job already over)")
     aft = f"{r['after_fault_s']:.2f} s" if r["after_fault_s"] is not None else "?"
-    verdict = ("clean, rank named" if r["ok"] and r["named"] else
-               "clean, rank NOT named (killed during start-up: known bug)" if r["ok"] and r["unnamed_startup"]
+    verdict = ("clean, rank named" if r["ok"] else
+               "NOT CLEAN: rank NOT named (killed during start-up: bug 1 back)" if r["unnamed_startup"]
+               else f"NOT CLEAN (exit {r['rc']}, expected {EXIT_KILLED})" if r["rc"] != EXIT_KILLED
                else "NOT CLEAN")
     return (f"{what}: exit {r['rc']} {aft} after the loss, {r['frames_written']} frame(s) kept, "
             f"{verdict}; stderr {r['stderr'][:160]!r}"
@@ -305,6 +318,33 @@ def _assert_all_clean(results):
 
 
 # ------------------------------------------------------------ tests
+def _outcome(**kw):
+    base = {"kind": "external", "rank": 2, "rc": EXIT_KILLED, "left": [], "problems": [],
+            "after_fault_s": 0.2, "registered": True, "missed": False}
+    return {**base, **kw}
+
+
+NAMED = ["mannavisa: error: rank 2 (pid 4242) killed by signal 9; job ended"]
+
+
+@pytest.mark.parametrize("what, res, lines, ok", [
+    ("named, exit 9", _outcome(), NAMED, True),
+    ("exit 1 (docs: every job exits 9)", _outcome(rc=1), NAMED, False),
+    ("exit 0", _outcome(rc=0), NAMED, False),
+    ("start-up kill unnamed (bug 1)", _outcome(registered=False),
+     ["mannavisa: error: mpiexec exited with status 9"], False),
+    ("a survivor blamed", _outcome(), ["mannavisa: error: rank 0: Exception: See the MPI_ERROR field"], False),
+    ("two stderr lines", _outcome(), NAMED * 2, False),
+    ("too slow", _outcome(after_fault_s=LIMIT_S + 1), NAMED, False),
+    ("a process left", _outcome(left=[(123, "mpiexec")]), NAMED, False),
+    ("missed: the kill came after the work", _outcome(missed=True, rc=0), [], True),
+])
+def test_campaign_verdict_as_strict_as_the_docs(what, res, lines, ok):
+    """judge() on outcomes of each kind: only a job that exits 9, names the
+    lost rank in one line and leaves nothing counts as clean."""
+    assert judge(res, lines)["ok"] is ok, what
+
+
 @pytest.mark.mpi
 @needs_mpiexec
 def test_random_rank_killed_default(tmp_path):
@@ -348,7 +388,7 @@ def test_rank_killed_during_startup_is_named(tmp_path, rank):
     time.sleep(0.5)
     left = [(p, c[:60]) for p, c in w.seen.items() if _alive(p)]
     lines = [ln for ln in stderr.splitlines() if ln.strip()]
-    assert proc.returncode != 0 and not left and after <= LIMIT_S, (proc.returncode, left, after)
+    assert proc.returncode == EXIT_KILLED and not left and after <= LIMIT_S, (proc.returncode, left, after)
     assert check_outputs(out) == []
     assert len(lines) == 1 and re.match(rf"^mannavisa: error: rank {rank} \(pid \d+\) killed", lines[0]), \
         f"stderr {stderr!r}"
@@ -458,7 +498,8 @@ if rank == 2:
     os.kill(os.getpid(), signal.SIGKILL)
 time.sleep(30)
 """)
-    assert rc != 0 and re.fullmatch(r"mannavisa: error: rank 2 \(pid \d+\) killed by signal 9; job ended\n", err), err
+    assert rc == EXIT_KILLED and re.fullmatch(r"mannavisa: error: rank 2 \(pid \d+\) killed by signal 9; "
+                                              r"job ended\n", err), (rc, err)
 
 
 def test_survivor_mpi_error_does_not_hide_the_lost_rank(tmp_path, monkeypatch, capsys):
@@ -489,7 +530,11 @@ if rank == 1:
     os.kill(os.getpid(), signal.SIGKILL)
 time.sleep(30)            # rank 0: still writing its outputs
 """)
-    assert rc == 0 or re.match(r"mannavisa: error: rank 1 \(pid \d+\) killed", err), (rc, err)
+    # rank 1's work was done, but it died by a signal while rank 0 still
+    # worked: the job fails, naming rank 1 (not rank 0, which mpiexec killed
+    # next, and not plain success, which would hide the loss)
+    assert rc == EXIT_KILLED and re.fullmatch(r"mannavisa: error: rank 1 \(pid \d+\) killed by signal 9; "
+                                              r"job ended\n", err), (rc, err)
 
 
 # ------------------------------------------------------------ the launcher itself killed

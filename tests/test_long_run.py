@@ -46,6 +46,8 @@ import runutil as U
 STEREO = ("scene.spin_deg_per_frame=13.7", "system.rm_every_frame=true", "system.manna_nodes=4",
           "scene.transform=[[1, 0, 0, 0], [0, 0.5, -0.8660254037844386, 0], [0, 0.8660254037844386, 0.5, 0], "
           "[0, 0, 0, 1]]")
+#: RSS slope bound of the 300-frame run (KiB/frame): between the fixed run (2.6 to 2.8) and bug 19 (8.3 to 9.5)
+MEMORY_SLOPE_KIB = 5.0
 #: per-frame stats keys that depend on wall-clock time
 WALL_KEYS = ("wall_s", "wall_time_s")
 
@@ -298,11 +300,12 @@ def test_300_frames_reproducible_across_the_fc_wrap(tmp_path):
 
 @pytest.mark.slow
 def test_300_frames_memory_flat(tmp_path):
-    """RSS slope after the warm-up below a quarter of one channel's frame
-    buffer per frame: nothing frame-sized leaks.  (The finer growth, about
-    4 KiB/frame above the statistics stats.json keeps, is pinned by the
-    object count of test_no_objects_pile_up_frame_after_frame; RSS over
-    300 frames is too noisy to hold it to a tighter bound.)"""
+    """RSS slope after the warm-up at most MEMORY_SLOPE_KIB per frame: half
+    the 8.27 KiB/frame of bug 19 (the PNG writer's Futures kept, 3 per
+    stereo frame: 8.5 KiB/frame over these 300 frames), above the
+    2.77 KiB/frame of the fixed run over 2,000 frames (benchmarks/long_run.py;
+    0.0 over these 300).  Objects that pile up are also counted directly
+    (test_no_objects_pile_up_frame_after_frame)."""
     cfg = config(torus_obj(tmp_path / "torus.obj"))
     out = tmp_path / "long"
     frames = 300
@@ -312,5 +315,5 @@ def test_300_frames_memory_flat(tmp_path):
     print(f"{frames} frames in {wall:.1f} s; RSS {samples[0][1]} -> {samples[-1][1]} KiB, slope after "
           f"frame 50: {a:.2f} KiB/frame (range {rng:.0f} KiB); statistics kept for stats.json: "
           f"{kept:.2f} KiB/frame")
-    frame_kib = cfg["display"]["width"] * cfg["display"]["height"] * 3 / 1024
-    assert a <= frame_kib / 4, f"RSS grows {a:.2f} KiB/frame (one frame buffer: {frame_kib:.0f} KiB)"
+    assert a <= MEMORY_SLOPE_KIB, (f"RSS grows {a:.2f} KiB/frame (bound {MEMORY_SLOPE_KIB}; bug 19 leaked "
+                                   f"8.27 KiB/frame)")
