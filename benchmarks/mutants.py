@@ -25,6 +25,7 @@ the unmutated copy: it must pass, or the harness proves nothing.
     python benchmarks/mutants.py --only 3,17     # some of them
     python benchmarks/mutants.py                 # all: the table into docs/testing.md
     python benchmarks/mutants.py --out m.csv     # ... and a CSV
+    python benchmarks/mutants.py --table-from a.csv b.csv   # the table from runs in parts
 
 The full run takes one to two hours of CPU on the 2-core machine.
 """
@@ -319,7 +320,25 @@ def main(argv=None) -> int:
     ap.add_argument("--timeout", type=float, default=1800.0, help="seconds per mutant (default 1800)")
     ap.add_argument("--out", help="also write the results as CSV")
     ap.add_argument("--keep", help="directory for the copies and logs (default: a temporary one)")
+    ap.add_argument("--table-from", metavar="CSV", nargs="+",
+                    help="write the docs/testing.md table from earlier runs' CSVs (a later file's row "
+                         "replaces an earlier one's) and exit")
+    ap.add_argument("--wall", type=float, default=None,
+                    help="with --table-from: the runs' elapsed wall time in s (default: the sum of the rows)")
     args = ap.parse_args(argv)
+    if args.table_from:
+        rows = {}
+        for path in args.table_from:
+            with open(path, newline="") as f:
+                for r in csv.DictReader(f):
+                    r["id"], r["wall_s"] = int(r["id"]), float(r["wall_s"])
+                    rows[r["id"]] = r
+        rows = [rows[k] for k in sorted(rows)]
+        wall = args.wall if args.wall is not None else sum(r["wall_s"] for r in rows)
+        md = table_markdown(rows, wall, tree=os.environ.get("MUTANTS_TREE", ""))
+        print(md)
+        write_doc(md)
+        return 0
     if args.list:
         for i, m in enumerate(MUTANTS, 1):
             print(f"{i:3d}  {m.area:8s} {m.file:32s} {m.what}")

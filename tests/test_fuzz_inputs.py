@@ -10,7 +10,12 @@ lines, tokens, fields and bytes); each target classifies it:
 * "accepted": the loader returned something that satisfies its
   invariants (finite unit normals, faces in range, a config that dumps
   back to itself, arrays of the declared shapes); accepted meshes are also
-  pushed through geometry, setup and the VISA kernel;
+  pushed through geometry, setup and the VISA kernel; a run-driver
+  message that is accepted must leave the frame (every image, every
+  statistic) as the clean run has it, unless the mutation only changed
+  values (the same fields of the same types: a sender's wrong number that
+  no receiver can tell from a right one); an accepted message of another
+  shape that changes the frame is silent corruption, a crash;
 * "rejected": the loader raised an input error (mannavisa.errors.INPUT_ERRORS:
   a UserError, the mesh loader's manna MeshError, a network WireError) whose
   user_message is ONE printable line that names the file (or the --set, or
@@ -687,6 +692,8 @@ def _fuzz_transport(rng, call, inner):
         active = False
         n = 0
 
+        mutated = None          # (before, after) bytes of the mutated envelope
+
         def _m(self, data):
             if not self.active:
                 return data
@@ -698,10 +705,14 @@ def _fuzz_transport(rng, call, inner):
                 items = obj["body"]["items"]
                 if items:
                     i = rng.randrange(len(items))
+                    before = items[i]
                     items[i] = (mutate_structure(rng, items[i]) if rng.random() < 0.6
                                 else _mutate_bytes(rng, items[i], 2))
+                    self.mutated = (before, items[i])
                 return msgpack.packb(obj, use_bin_type=True)
-            return mutate_structure(rng, data) if rng.random() < 0.7 else _mutate_bytes(rng, data, 2)
+            out = mutate_structure(rng, data) if rng.random() < 0.7 else _mutate_bytes(rng, data, 2)
+            self.mutated = (data, out)
+            return out
 
         def alltoall_bytes(self, chunks):
             return [self._m(c) for c in super().alltoall_bytes(chunks)]
@@ -742,7 +753,82 @@ def target_run(inp) -> str:
         where = traceback.extract_tb(e.__traceback__)[-1]
         raise Crash(f"message {call}{' (payload item)' if inner else ''}: {type(e).__name__}: {e} at "
                     f"{Path(where.filename).name}:{where.lineno} {where.name}") from None
+    diffs = _frame_diffs(_frame_outcome(r), _clean_frame())
+    if diffs and tp.mutated is not None and _shape(tp.mutated[0]) != _shape(tp.mutated[1]):
+        raise Crash(f"message {call}{' (payload item)' if inner else ''}: a malformed envelope was accepted "
+                    f"and frame 1 differs from the clean run: {diffs[:3]}")
     return "accepted"
+
+
+def _drop_wall(x):
+    if isinstance(x, dict):
+        return {k: _drop_wall(v) for k, v in x.items() if k not in ("wall_s", "wall_time_s")}
+    if isinstance(x, list):
+        return [_drop_wall(v) for v in x]
+    return x
+
+
+def _frame_outcome(r):
+    """What frame 1 of a run produced: every image and its statistics."""
+    return {k: v.copy() for k, v in r.images.items()}, _drop_wall(r.per_frame[-1])
+
+
+def _clean_frame():
+    """Frame 1 of the small run with nothing mutated (computed once)."""
+    if "clean" not in _RUN:
+        from mannavisa.system.run import Run
+        from network.host.transport import InprocTransport
+        r = Run(_run_cfg(), InprocTransport())
+        r.frames_total = 3
+        r.frame(0)
+        r.frame(1)
+        _RUN["clean"] = _frame_outcome(r)
+    return _RUN["clean"]
+
+
+def _frame_diffs(got, clean) -> list[str]:
+    (gi, gs), (ci, cs) = got, clean
+    out = [f"image {k}: {'missing' if k not in gi else 'differs'}" for k in sorted(ci)
+           if k not in gi or not np.array_equal(gi[k], ci[k])]
+    out += [f"image {k}: not in the clean run" for k in sorted(set(gi) - set(ci))]
+    if gs != cs:
+        out += [f"statistics: {d}" for d in _tree_diffs(gs, cs)]
+    return out
+
+
+def _tree_diffs(a, b, path=""):
+    if type(a) is not type(b):
+        return [f"{path}: {a!r:.60} vs {b!r:.60}"]
+    if isinstance(a, dict):
+        out = [f"{path}.{k}: {'extra' if k in a else 'missing'}" for k in sorted(set(a) ^ set(b), key=str)]
+        for k in sorted(set(a) & set(b), key=str):
+            out += _tree_diffs(a[k], b[k], f"{path}.{k}")
+        return out
+    if isinstance(a, list):
+        if len(a) != len(b):
+            return [f"{path}: {len(a)} items vs {len(b)}"]
+        return [d for i, (x, y) in enumerate(zip(a, b)) for d in _tree_diffs(x, y, f"{path}[{i}]")]
+    return [] if a == b else [f"{path}: {a!r:.60} vs {b!r:.60}"]
+
+
+def _shape(data: bytes):
+    """An envelope's structure: its keys, list lengths and leaf types (byte
+    strings with their lengths), none of its values; None if it is not
+    msgpack."""
+    try:
+        obj = msgpack.unpackb(data, raw=False, strict_map_key=False)
+    except Exception:                   # noqa: BLE001 - any undecodable input
+        return None
+
+    def sh(x):
+        if isinstance(x, dict):
+            return tuple(sorted(((str(k), type(k).__name__), sh(v)) for k, v in x.items()))
+        if isinstance(x, list):
+            return ("list", tuple(sh(v) for v in x))
+        if isinstance(x, bytes):
+            return ("bytes", len(x))
+        return type(x).__name__
+    return sh(obj)
 
 
 # ============================================================ the table of targets
@@ -813,10 +899,16 @@ def test_fuzz_msgpack_envelopes(rnd):
     _run_one("envelope", rnd)
 
 
+@pytest.fixture(scope="module")
+def clean_frame():
+    """The clean run's frame 1, computed before the timed examples."""
+    return _clean_frame()
+
+
 @settings(max_examples=60, deadline=3000, derandomize=True, database=None,
           suppress_health_check=[HealthCheck.too_slow])
 @given(st.randoms(use_true_random=False))
-def test_fuzz_run_driver_payload_messages(rnd):
+def test_fuzz_run_driver_payload_messages(clean_frame, rnd):
     """Mutated payload bundles (ps_batch / rm_block items) between ranks."""
     _run_one("run-payload", rnd)
 
@@ -825,7 +917,7 @@ def test_fuzz_run_driver_payload_messages(rnd):
           phases=[Phase.explicit, Phase.reuse, Phase.generate],      # no shrinking of the known failure
           suppress_health_check=[HealthCheck.too_slow])
 @given(st.randoms(use_true_random=False))
-def test_fuzz_run_driver_control_messages(rnd):
+def test_fuzz_run_driver_control_messages(clean_frame, rnd):
     _run_one("run-control", rnd, allow_known=False)
 
 

@@ -33,7 +33,7 @@ from network.host.wire import (MAX_ENVELOPE_BYTES, decode_envelope, encode_envel
 from network.model.links import HORIZON_TICKS, TICK, NetworkModel
 from network.model.topology import Topology
 from visa import paramset
-from visa.node import VisaNode
+from visa.node import STAT_COUNTS, STAT_TIMES, VisaNode
 
 from ..errors import ConfigError
 from ..output import write_png
@@ -97,6 +97,9 @@ def _check_schedule(sched, n_chan):
         raise _bad(who, "bad network end time")
 
 
+_STAT_KEYS = set(STAT_COUNTS + STAT_TIMES)
+
+
 def _check_result(r, body, n_chan, npix):
     who = f"rank {r}"
     for c in body["channels"]:
@@ -105,10 +108,20 @@ def _check_result(r, body, n_chan, npix):
                 and isinstance(c["stats"], dict) and isinstance(c["planes"], list)):
             raise _bad(who, "malformed channel result")
         st = c["stats"]
-        for k in ("end_s", "busy_s", "fb_stall_s"):
-            v = st.get(k)
-            if not (isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) and v >= 0):
+        if set(st) != _STAT_KEYS:
+            odd = sorted(map(str, set(st) ^ _STAT_KEYS))
+            raise _bad(who, f"channel result with statistics {', '.join(odd)[:80]} "
+                            f"{'missing or unexpected' if len(odd) > 1 else ('unexpected' if odd[0] in st else 'missing')}")
+        for k in STAT_COUNTS:
+            v = st[k]
+            if not (type(v) is int and 0 <= v < (1 << 62)):
                 raise _bad(who, f"channel result without a valid {k}")
+        for k in STAT_TIMES:
+            v = st[k]
+            if not (type(v) is float and math.isfinite(v) and 0 <= v < HORIZON_TICKS * TICK):
+                raise _bad(who, f"channel result without a valid {k}")
+        if st["busy_s"] > st["end_s"]:
+            raise _bad(who, "channel result busy for longer than its frame")
         pl = c["planes"]
         if not all(type(x) is int and 0 <= x < 3 for x in pl) or len(set(pl)) != len(pl):
             raise _bad(who, "bad image planes in a channel result")
