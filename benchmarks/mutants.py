@@ -8,7 +8,14 @@ the wire checks.  Each mutant is (file, exact original snippet,
 replacement).  For each one the tracked files of this tree are copied to a
 fresh directory (numba's cache lives in __pycache__ next to the sources,
 so the copy compiles its kernels anew and never sees a stale cache), the
-snippet is replaced, and the default suite runs there:
+snippet is replaced, and the default suite runs there.  To save the
+compile time of ~40 copies, each copy starts from a warmed copy of the
+unmutated tree (sources with their times, numba's cache files) and drops
+the cache of the mutated module and of every module that imports it,
+directly or not (a jitted function inlines its callees and captures
+module constants, and numba checks only its own file's time stamp): what
+the mutation can reach is compiled anew, the rest is the cache the
+unmutated tree compiled.  Then:
 
     python -m pytest -q -x -p no:cacheprovider <every test file>
 
@@ -32,6 +39,7 @@ The full run takes one to two hours of CPU on the 2-core machine.
 from __future__ import annotations
 
 import argparse
+import ast
 import csv
 import os
 import re
@@ -195,7 +203,7 @@ def check(root: Path = ROOT) -> list[str]:
     return probs
 
 
-def make_copy(dest: Path, mutant: Mutant | None, src_root: Path = ROOT) -> None:
+def make_copy(dest: Path, mutant: Mutant | None, src_root: Path = ROOT, keep_times: bool = False) -> None:
     """The tracked files of src_root (the tree as it is, edits included) in
     dest, without any __pycache__; then the mutant applied."""
     for rel in tracked_files(ROOT):
@@ -204,12 +212,112 @@ def make_copy(dest: Path, mutant: Mutant | None, src_root: Path = ROOT) -> None:
             continue
         d = dest / rel
         d.parent.mkdir(parents=True, exist_ok=True)
-        shutil.copyfile(src, d)
+        (shutil.copy2 if keep_times else shutil.copyfile)(src, d)
     if mutant is not None:
         p = dest / mutant.file
         text = p.read_text()
         assert text.count(mutant.old) == 1, mutant
         p.write_text(text.replace(mutant.old, mutant.new))
+
+
+PACKAGES = ("visa", "manna", "network", "mannavisa")
+
+
+def _module_of(rel: str) -> str:
+    mod = rel[:-3].replace("/", ".")
+    return mod[:-9] if mod.endswith(".__init__") else mod
+
+
+def import_graph(root: Path) -> dict[str, set[str]]:
+    """module -> the project modules it imports (relative imports resolved,
+    `from pkg import mod` counted as pkg.mod)."""
+    mods = {_module_of(str(p.relative_to(root))): p for pkg in PACKAGES for p in (root / pkg).rglob("*.py")}
+    out = {}
+    for mod, path in mods.items():
+        pkg = mod if path.name == "__init__.py" else mod.rsplit(".", 1)[0]
+        deps = set()
+        for node in ast.walk(ast.parse(path.read_text())):
+            if isinstance(node, ast.Import):
+                deps |= {a.name for a in node.names}
+            elif isinstance(node, ast.ImportFrom):
+                base = node.module or ""
+                if node.level:
+                    parts = pkg.split(".")
+                    parts = parts[:len(parts) - node.level + 1]
+                    base = ".".join(parts + ([base] if base else []))
+                deps.add(base)
+                deps |= {f"{base}.{a.name}" for a in node.names}
+        out[mod] = {d for d in deps if d in mods and d != mod}
+    return out
+
+
+def dependents(root: Path, rel: str) -> set[str]:
+    """Files (relative paths) of the module `rel` and of every module that
+    imports it, directly or through others."""
+    g = import_graph(root)
+    target = _module_of(rel)
+    hit, todo = {target}, [target]
+    while todo:
+        m = todo.pop()
+        for k, deps in g.items():
+            if m in deps and k not in hit:
+                hit.add(k)
+                todo.append(k)
+    files = set()
+    for m in hit:
+        p = m.replace(".", "/")
+        files.add(f"{p}.py" if (root / f"{p}.py").exists() else f"{p}/__init__.py")
+    return files
+
+
+def warm(copy: Path, env: dict, timeout: float = 900) -> str:
+    """Compile the copy's kernels (its own numba cache) with a small run."""
+    try:
+        w = subprocess.run([sys.executable, "-m", "mannavisa.cli", "run", "configs/stereo.toml", "--embedded",
+                            "--frames", "2", "--out", str(copy / "warm"), "--set", "display.width=64",
+                            "--set", "display.height=48"], cwd=copy, env=env, capture_output=True,
+                           text=True, stdin=subprocess.DEVNULL, timeout=timeout)
+        note = f"exit {w.returncode}\n{w.stderr[-2000:]}"
+    except subprocess.TimeoutExpired:
+        note = "timed out"
+    shutil.rmtree(copy / "warm", ignore_errors=True)
+    return note
+
+
+def warm_base(base: Path, snapshot: Path) -> Path:
+    """The unmutated tree with every numba cache compiled (file times kept)."""
+    wb = base / "warm-base"
+    if wb.exists():
+        shutil.rmtree(wb)
+    shutil.copytree(snapshot, wb)
+    print(f"warm-up of the unmutated copy: {warm(wb, _env(wb)).splitlines()[0]}", flush=True)
+    return wb
+
+
+def _env(copy: Path) -> dict:
+    env = dict(os.environ)
+    env["PYTHONPATH"] = os.pathsep.join([str(copy), *filter(None, [env.get("PYTHONPATH")])])
+    env.pop("HARDENING_EXAMPLES", None)
+    env.pop("NUMBA_CACHE_DIR", None)
+    return env
+
+
+def copy_from_warm(dest: Path, wb: Path, mutant: Mutant | None) -> list[str]:
+    """dest = the warm tree, the mutant applied, the numba cache of every
+    module the mutation can reach removed; returns those modules' files."""
+    shutil.copytree(wb, dest, symlinks=True)
+    if mutant is None:
+        return []
+    reach = dependents(dest, mutant.file)
+    for rel in reach:
+        stem = Path(rel).stem
+        for c in (dest / rel).parent.glob(f"__pycache__/{stem}.*.nb[ic]"):
+            c.unlink()
+    p = dest / mutant.file
+    text = p.read_text()
+    assert text.count(mutant.old) == 1, mutant
+    p.write_text(text.replace(mutant.old, mutant.new))
+    return sorted(reach)
 
 
 def test_order(copy: Path, first=()) -> list[str]:
@@ -224,30 +332,19 @@ _PASSED = re.compile(r"^=*\s*(\d+) passed", re.M)
 _DEADLINE = re.compile(r"hypothesis\.errors\.(DeadlineExceeded|FlakyFailure)")
 
 
-def run_one(idx: int, mutant: Mutant | None, base: Path, timeout: float, snapshot: Path) -> dict:
+def run_one(idx: int, mutant: Mutant | None, base: Path, timeout: float, wb: Path) -> dict:
     copy = base / f"m{idx:02d}"
     if copy.exists():
         shutil.rmtree(copy)
-    make_copy(copy, mutant, snapshot)
-    env = dict(os.environ)
-    env["PYTHONPATH"] = os.pathsep.join([str(copy), *filter(None, [env.get("PYTHONPATH")])])
-    env.pop("HARDENING_EXAMPLES", None)
-    env.pop("NUMBA_CACHE_DIR", None)
+    copy_from_warm(copy, wb, mutant)
+    env = _env(copy)
     cmd = [sys.executable, "-m", "pytest", "-q", "-x", "-p", "no:cacheprovider",
            *test_order(copy, mutant.first if mutant else ())]
     t0 = time.monotonic()
-    # compile the copy's kernels once (its own numba cache) before the
-    # tests, as a developer's tree has them: timing-sensitive tests (signals
-    # sent mid-write) then see the start-up they were written for
-    try:
-        warm = subprocess.run([sys.executable, "-m", "mannavisa.cli", "run", "configs/stereo.toml", "--embedded",
-                               "--frames", "2", "--out", str(copy / "warm"), "--set", "display.width=64",
-                               "--set", "display.height=48"], cwd=copy, env=env, capture_output=True,
-                              text=True, stdin=subprocess.DEVNULL, timeout=600)
-        warm_note = f"exit {warm.returncode}\n{warm.stderr[-2000:]}"
-    except subprocess.TimeoutExpired:
-        warm_note = "timed out"
-    shutil.rmtree(copy / "warm", ignore_errors=True)
+    # compile what the mutation reaches before the tests, as a developer's
+    # tree has it: timing-sensitive tests (signals sent mid-write) then see
+    # the start-up they were written for
+    warm_note = warm(copy, env, timeout)
     flaky: list[str] = []
     for attempt in range(5):
         proc = subprocess.Popen(cmd + [a for t in flaky for a in ("--deselect", t)], cwd=copy, env=env,
@@ -370,7 +467,8 @@ def main(argv=None) -> int:
     snapshot = base / "snapshot"
     if snapshot.exists():
         shutil.rmtree(snapshot)
-    make_copy(snapshot, None)
+    make_copy(snapshot, None, keep_times=True)
+    wb = warm_base(base, snapshot)
     head = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=ROOT, capture_output=True,
                           text=True).stdout.strip()
     dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], cwd=ROOT,
@@ -379,7 +477,7 @@ def main(argv=None) -> int:
     t0 = time.monotonic()
     rows = []
     for i in ids:
-        r = run_one(i, MUTANTS[i - 1] if i else None, base, args.timeout, snapshot)
+        r = run_one(i, MUTANTS[i - 1] if i else None, base, args.timeout, wb)
         rows.append(r)
         print(f"{r['id']:3d} {r['verdict']:8s} {r['wall_s']:7.1f} s  {r['what']}  [{r['by']}]", flush=True)
     wall = time.monotonic() - t0
