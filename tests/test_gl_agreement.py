@@ -4,19 +4,24 @@ Targets (from the issue): 'phong' covers the same pixels as OpenGL
 (>= 99.5 % of the union of both coverages) and matches its colours to
 PSNR >= 40 dB over the pixels both cover; 'reflectance-map' with a viewer
 at infinity (the reference then uses V = (0, 0, 1) too) to >= 35 dB.
-Skipped when moderngl or an EGL driver is missing.  On a failure the two
-images and a diff image are written to the test's tmp_path.
+Skipped when moderngl, an EGL driver or a test mesh is missing, except
+where MANNAVISA_REQUIRE_GL=1 (CI, .ci/run): there they fail, so the oracle
+cannot drop out of CI unnoticed.  On a failure the two images and a diff
+image are written to the test's tmp_path.
 """
 from __future__ import annotations
 
 import functools
+import os
 import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
 
-pytest.importorskip("moderngl")
+REQUIRE_GL = os.environ.get("MANNAVISA_REQUIRE_GL") == "1"
+if not REQUIRE_GL:
+    pytest.importorskip("moderngl")
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
 import glref  # noqa: E402
@@ -25,7 +30,7 @@ from manna.mesh import load_mesh  # noqa: E402
 from mannavisa.config import config_from_dict  # noqa: E402
 from mannavisa.system.driver import render_frames  # noqa: E402
 
-pytestmark = pytest.mark.skipif(not glref.gl_available(), reason="no EGL OpenGL 3.3 context")
+pytestmark = pytest.mark.skipif(not REQUIRE_GL and not glref.gl_available(), reason="no EGL OpenGL 3.3 context")
 
 MESH_DIR = Path(__file__).resolve().parents[2] / "shared" / "data" / "meshes"
 COVERAGE_MIN = 0.995
@@ -55,8 +60,15 @@ CAMERAS = {
 def mesh_path(name: str) -> Path:
     p = MESH_DIR / name
     if not p.exists():
-        pytest.skip(f"test mesh {name} not found in ../shared/data/meshes")
+        (pytest.fail if REQUIRE_GL else pytest.skip)(f"test mesh {name} not found in ../shared/data/meshes")
     return p
+
+
+def test_gl_context():
+    """An EGL OpenGL 3.3 context exists (the other tests skip without one,
+    and fail in CI)."""
+    assert glref.gl_available(), "no EGL OpenGL 3.3 context (moderngl and an EGL driver, e.g. Mesa llvmpipe)"
+    assert glref.renderer_name()
 
 
 @functools.lru_cache(maxsize=None)

@@ -374,6 +374,13 @@ def test_dirty_phong_improves_with_budget(torus):
 
 
 def test_methods_close_to_phong():
+    """Every method against exact phong (viewer at infinity, 15-pixel
+    polygons).  The correctness claims are structural: the same coverage
+    as phong (dirty Phong within 0.2 %: its subdivided mesh), and the RM's
+    error falls with every doubling of the map (45, 90, 180 cells: its only
+    error is the cell size, docs/accuracy.md).  The dB figures are
+    regression floors taken below the code's own output, not derived
+    bounds."""
     cfg = cfg_small("visa.local_viewer=false", "scene.polygon_pixels=15", w=256, h=200)
     mesh = A.scene_mesh(cfg)
     want = {"reflectance-map": 40.0, "fast-phong": 50.0, "polar-angle": 50.0, "gouraud": 35.0,
@@ -382,6 +389,8 @@ def test_methods_close_to_phong():
         r = A.method_error(cfg, m, mesh=mesh)
         assert r["psnr"] > lo, (m, r)
         assert r["coverage_diff"] <= (0.002 * r["covered"] if m == "dirty-phong" else 0)
+    rm = [A.method_error(cfg, "reflectance-map", mesh=mesh, visa__rm_size=n)["psnr"] for n in (45, 90, 180)]
+    assert rm[0] < rm[1] < rm[2], rm
 
 
 def test_cost_table_as_the_paper_counts():

@@ -42,12 +42,18 @@ def sweep():
 
 @pytest.mark.parametrize("method", ["fast-phong", "polar-angle"])
 def test_error_grows_with_polygon_size(sweep, method):
+    """The correctness claim is structural: the error grows strictly with
+    the polygon size, because the angle between the vertex normals does.
+    The dB figures at the end are regression floors taken below the code's
+    own output (measured 60.7 / 45.3 dB for fast Phong, 60.0 / 40.1 dB for
+    polar angle at 15 / 960 px, docs/accuracy.md), not derived bounds."""
     psnr = [sweep[pp, method]["psnr"] for pp in SIZES]
     assert all(a > b for a, b in zip(psnr, psnr[1:])), psnr
     # ... because the angle between the vertex normals grows
     ang = [sweep[pp, method]["angle"] for pp in SIZES]
     assert all(a < b for a, b in zip(ang, ang[1:])), ang
-    # documented envelope (docs/accuracy.md): > 55 dB at 15 px, > 38 dB at 960 px
+    # regression floors (the code's own output, docs/accuracy.md): > 55 dB at
+    # 15 px, > 38 dB at 960 px
     assert psnr[0] > 55 and psnr[-1] > 38
 
 

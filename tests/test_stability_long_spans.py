@@ -41,8 +41,11 @@ def long_triangle():
     return win, n / np.linalg.norm(n, axis=-1, keepdims=True)
 
 
-@pytest.mark.parametrize("ks", [0.0, 0.5])
-def test_fast_phong_drift_within_bound(ks):
+def fast_phong_span(ks: float):
+    """The long triangle in fast Phong: (X, Y offsets of the covered pixels
+    from the reference pixel, |kernel - exact quadratic| in 12-bit steps,
+    the tolerance from fp_drift_bound, the lighting, the frame stats);
+    benchmarks/accuracy_extras.py prints the drift from it."""
     cfg = load_config(None, [f"display.width={W}", f"display.height={H}", "visa.shading=fast-phong",
                              "visa.local_viewer=false", f"scene.material.ks={ks}"])
     win, nrm = long_triangle()
@@ -71,7 +74,12 @@ def test_fast_phong_drift_within_bound(ks):
     # the specular term turns an error in r into n ks times that (+ table rounding)
     slope = 1.0 + lt.shininess * lt.ks
     tol = fx.RM_ONE * (slope * bound + lt.shininess * lt.ks * 0.5 / (1 << fx.SPEC_BITS)) + 0.5 + 1e-9
-    err = np.abs(got - want)
+    return X, Y, np.abs(got - want), tol, lt, st
+
+
+@pytest.mark.parametrize("ks", [0.0, 0.5])
+def test_fast_phong_drift_within_bound(ks):
+    X, Y, err, tol, lt, st = fast_phong_span(ks)
     assert np.all(err <= tol), (err.max(), tol[np.argmax(err - tol)])
     # the bound itself: 2048 px from the reference it is ~0.8 % of the range
     assert mext.fp_drift_bound(2048, 8) == pytest.approx(2.0 ** -29 * (1 + 2048 + 8 + 2048 ** 2 + 2048 * 8 + 64))

@@ -40,12 +40,18 @@ def test_camera_subtends_the_angle():
 
 
 def test_rm_error_grows_with_visual_angle(rm):
+    """The correctness claim is structural: the RM's error and its highlight
+    displacement grow strictly with the visual angle (the parallel-view
+    assumption fails more the closer the eye).  The pixel and dB figures
+    are regression floors taken from the code's own output (measured
+    1.4 / 8.9 px and 40.2 dB, docs/accuracy.md), not derived bounds."""
     psnr = [r["psnr_db"] for r in rm]
     disp = [r["displacement_px"] for r in rm]
     assert psnr[0] > psnr[1] > psnr[2], psnr
     assert disp[0] < disp[1] < disp[2], disp
-    # documented envelope (docs/accuracy.md, 160 px frames): at 11 degrees the
-    # RM is within a few pixels of exact phong, at 50 degrees it is not
+    # regression floors (the code's own output, docs/accuracy.md, 160 px
+    # frames): at 11 degrees the RM is within a few pixels of exact phong, at
+    # 50 degrees it is not
     assert disp[0] < 3.0 and disp[2] > 5.0
     assert psnr[0] > 35.0
 
