@@ -38,6 +38,9 @@ from pathlib import Path
 
 HERE = Path(__file__).resolve().parent
 ROOT = HERE.parent
+sys.path.insert(0, str(HERE))
+
+import mutants  # noqa: E402  (the copy of the tracked files)
 KERNEL = "visa/fast/kernel.py"
 
 _RM_START = "                                xn = path16(v0)\n"
@@ -92,18 +95,10 @@ MESHES = {"bunny": "stanford-bunny.obj", "teapot": "teapot.obj"}
 
 
 def make_copy(dest: Path, variant: str) -> None:
-    files = subprocess.run(["git", "ls-files", "-z"], cwd=ROOT, capture_output=True,
-                           check=True).stdout.decode().split("\0")
-    for rel in filter(None, files):
-        src = ROOT / rel
-        if not src.is_file():
-            continue
-        d = dest / rel
-        d.parent.mkdir(parents=True, exist_ok=True)
-        text = src.read_bytes()
-        if rel == KERNEL:
-            text = variant_source(text.decode(), variant).encode()
-        d.write_bytes(text)
+    """The tracked files (benchmarks/mutants.py's copy), the kernel patched."""
+    mutants.make_copy(dest, None)
+    k = dest / KERNEL
+    k.write_text(variant_source(k.read_text(), variant))
 
 
 def child(mesh: str, repeats: int, count: bool) -> dict:
