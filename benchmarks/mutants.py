@@ -41,6 +41,7 @@ from __future__ import annotations
 import argparse
 import ast
 import csv
+import functools
 import os
 import re
 import shutil
@@ -228,6 +229,7 @@ def _module_of(rel: str) -> str:
     return mod[:-9] if mod.endswith(".__init__") else mod
 
 
+@functools.lru_cache(maxsize=None)
 def import_graph(root: Path) -> dict[str, set[str]]:
     """module -> the project modules it imports (relative imports resolved,
     `from pkg import mod` counted as pkg.mod)."""
