@@ -331,6 +331,7 @@ def test_order(copy: Path, first=()) -> list[str]:
 _FAILED = re.compile(r"^(?:FAILED|ERROR) (tests/\S+?)(?: - |$)", re.M)
 _CRASH = re.compile(r'File "[^"]*/(tests/test_\w+\.py)", line \d+ in (test_\w+)')
 _PASSED = re.compile(r"^=*\s*(\d+) passed", re.M)
+_ROW = re.compile(r"^\s*(\d+) (killed|survived)\s+([\d.]+) s  (.*?)  \[(.*)\]$")
 _DEADLINE = re.compile(r"hypothesis\.errors\.(DeadlineExceeded|FlakyFailure)")
 
 
@@ -399,12 +400,15 @@ def run_one(idx: int, mutant: Mutant | None, base: Path, timeout: float, wb: Pat
 def table_markdown(rows: list[dict], wall: float, tree: str = "") -> str:
     lines = ["| # | area | file | slip | result | first failing test | s |", "|---|---|---|---|---|---|---|"]
     for r in rows:
+        if r["id"] == 0 and r["verdict"] in ("survived", "killed"):
+            r = dict(r, verdict="suite passes" if r["verdict"] == "survived" else "SUITE FAILS")
         lines.append(f"| {r['id']} | {r['area']} | `{r['file']}` | {r['what']} | {r['verdict']} | "
-                     f"{r['by'].replace('|', '/')} | {r['wall_s']:.0f} |")
+                     f"{r['by'].replace('|', '/')} | {r['wall_s']:.0f} |".replace(" | 0 |", " | - |"))
     killed = sum(r["verdict"] == "killed" for r in rows if r["id"])
+    ran = sum(1 for r in rows if r["id"] and r["verdict"] != "not run")
     n = sum(1 for r in rows if r["id"])
     lines.append("")
-    lines.append(f"{killed} of {n} mutants killed; wall time of the run {wall / 60:.0f} min "
+    lines.append(f"{killed} of {ran} mutants run killed ({n} in the list); wall time {wall / 60:.0f} min "
                  f"(`python benchmarks/mutants.py`, tree {tree}, {time.strftime('%Y-%m-%d')}).")
     return "\n".join(lines)
 
@@ -438,10 +442,26 @@ def main(argv=None) -> int:
     if args.table_from:
         rows = {}
         for path in args.table_from:
+            if path.endswith(".log"):              # a run's printed rows (one cut short)
+                for ln in Path(path).read_text().splitlines():
+                    m = _ROW.match(ln)
+                    if m:
+                        rows[int(m.group(1))] = {"id": int(m.group(1)), "verdict": m.group(2),
+                                                 "wall_s": float(m.group(3)), "what": m.group(4),
+                                                 "by": m.group(5), "area": "-", "file": "-"}
+                continue
             with open(path, newline="") as f:
                 for r in csv.DictReader(f):
                     r["id"], r["wall_s"] = int(r["id"]), float(r["wall_s"])
                     rows[r["id"]] = r
+        for i, m in enumerate(MUTANTS, 1):            # the list's text, and the ones not run
+            if i in rows:
+                rows[i].update(area=m.area, file=m.file, what=m.what)
+            else:
+                rows[i] = {"id": i, "area": m.area, "file": m.file, "what": m.what, "verdict": "not run",
+                           "by": "", "wall_s": 0.0}
+        if 0 in rows:
+            rows[0].update(area="-", file="-", what="unmutated copy (must pass)")
         rows = [rows[k] for k in sorted(rows)]
         wall = args.wall if args.wall is not None else sum(r["wall_s"] for r in rows)
         md = table_markdown(rows, wall, tree=os.environ.get("MUTANTS_TREE", ""))
