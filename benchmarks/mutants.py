@@ -331,6 +331,11 @@ def test_order(copy: Path, first=()) -> list[str]:
 _FAILED = re.compile(r"^(?:FAILED|ERROR) (tests/\S+?)(?: - |$)", re.M)
 _CRASH = re.compile(r'File "[^"]*/(tests/test_\w+\.py)", line \d+ in (test_\w+)')
 _PASSED = re.compile(r"^=*\s*(\d+) passed", re.M)
+#: tests that failed on the unmutated copy (row 0) at a load average of 15
+#: to 19 on the two cores and pass alone: a failure there is no verdict
+#: (deselected and the suite run again, noted in the row).  SIGINT during
+#: a slowed write: the run exited 0 instead of 130 (three times).
+LOAD_FLAKY = {"tests/test_output_safety.py::test_interrupted_embedded_run_leaves_no_partial_file"}
 _ROW = re.compile(r"^\s*(\d+) (killed|survived)\s+([\d.]+) s  (.*?)  \[(.*)\]$")
 _DEADLINE = re.compile(r"hypothesis\.errors\.(DeadlineExceeded|FlakyFailure)")
 
@@ -363,7 +368,7 @@ def run_one(idx: int, mutant: Mutant | None, base: Path, timeout: float, wb: Pat
         # a hypothesis deadline missed on a loaded machine is not a verdict:
         # that test is deselected and the suite runs again (noted in the row)
         f = _FAILED.search(out or "")
-        if f and rc not in (0, None) and _DEADLINE.search(out) and len(flaky) < 3:
+        if f and rc not in (0, None) and (_DEADLINE.search(out) or f.group(1) in LOAD_FLAKY) and len(flaky) < 3:
             flaky.append(f.group(1))
             continue
         # pytest itself ended by a signal from outside (SIGTERM, SIGKILL),
@@ -390,7 +395,7 @@ def run_one(idx: int, mutant: Mutant | None, base: Path, timeout: float, wb: Pat
         else:
             verdict, by = "killed", f"exit {rc} (no failing test named: see the log)"
     if flaky:
-        by += f" (deadline misses under load deselected: {', '.join(t.split('::')[-1] for t in flaky)})"
+        by += f" (failed under load, deselected: {', '.join(t.split('::')[-1] for t in flaky)})"
     shutil.rmtree(copy, ignore_errors=True)
     return {"id": idx, "area": mutant.area if mutant else "-", "file": mutant.file if mutant else "-",
             "what": mutant.what if mutant else "unmutated copy (must pass)",
