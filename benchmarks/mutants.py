@@ -334,8 +334,10 @@ _PASSED = re.compile(r"^=*\s*(\d+) passed", re.M)
 #: tests that failed on the unmutated copy (row 0) at a load average of 15
 #: to 19 on the two cores and pass alone: a failure there is no verdict
 #: (deselected and the suite run again, noted in the row).  SIGINT during
-#: a slowed write: the run exited 0 instead of 130 (three times).
-LOAD_FLAKY = {"tests/test_output_safety.py::test_interrupted_embedded_run_leaves_no_partial_file"}
+#: a slowed write: the run exited 0 instead of 130 (embedded three times,
+#: distributed once).
+LOAD_FLAKY = {"tests/test_output_safety.py::test_interrupted_embedded_run_leaves_no_partial_file",
+              "tests/test_output_safety.py::test_interrupted_distributed_run_leaves_no_partial_file"}
 _ROW = re.compile(r"^\s*(\d+) (killed|survived)\s+([\d.]+) s  (.*?)  \[(.*)\]$")
 _DEADLINE = re.compile(r"hypothesis\.errors\.(DeadlineExceeded|FlakyFailure)")
 
@@ -438,6 +440,7 @@ def main(argv=None) -> int:
     ap.add_argument("--timeout", type=float, default=1800.0, help="seconds per mutant (default 1800)")
     ap.add_argument("--out", help="also write the results as CSV")
     ap.add_argument("--keep", help="directory for the copies and logs (default: a temporary one)")
+    ap.add_argument("--warm-base", help="reuse the warmed unmutated tree of an earlier run (DIR/warm-base)")
     ap.add_argument("--table-from", metavar="CSV", nargs="+",
                     help="write the docs/testing.md table from earlier runs' CSVs (a later file's row "
                          "replaces an earlier one's) and exit")
@@ -491,11 +494,14 @@ def main(argv=None) -> int:
         (base / "shared").symlink_to(shared)
     # one snapshot of the tree at the start: edits made while the run goes
     # on do not reach later mutants
-    snapshot = base / "snapshot"
-    if snapshot.exists():
-        shutil.rmtree(snapshot)
-    make_copy(snapshot, None, keep_times=True)
-    wb = warm_base(base, snapshot)
+    if args.warm_base:                       # another run's warmed tree (and its tree's state)
+        wb = Path(args.warm_base)
+    else:
+        snapshot = base / "snapshot"
+        if snapshot.exists():
+            shutil.rmtree(snapshot)
+        make_copy(snapshot, None, keep_times=True)
+        wb = warm_base(base, snapshot)
     head = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=ROOT, capture_output=True,
                           text=True).stdout.strip()
     dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], cwd=ROOT,
