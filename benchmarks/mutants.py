@@ -292,7 +292,8 @@ def warm_base(base: Path, snapshot: Path) -> Path:
     if wb.exists():
         shutil.rmtree(wb)
     shutil.copytree(snapshot, wb)
-    print(f"warm-up of the unmutated copy: {warm(wb, _env(wb)).splitlines()[0]}", flush=True)
+    # every kernel compiles here (15 to 30 min at a load of 10 on 2 cores)
+    print(f"warm-up of the unmutated copy: {warm(wb, _env(wb), timeout=3600).splitlines()[0]}", flush=True)
     return wb
 
 
