@@ -323,8 +323,13 @@ def copy_from_warm(dest: Path, wb: Path, mutant: Mutant | None) -> list[str]:
     return sorted(reach)
 
 
+#: checks of this list against the tree, not of the code: in a mutated copy
+#: the mutant's own snippet is gone, so it would "kill" every mutant
+HARNESS_TESTS = {"test_mutants_list.py"}
+
+
 def test_order(copy: Path, first=()) -> list[str]:
-    files = sorted(p.name for p in (copy / "tests").glob("test_*.py"))
+    files = sorted(p.name for p in (copy / "tests").glob("test_*.py") if p.name not in HARNESS_TESTS)
     head = [f for f in first if f in files]
     return [f"tests/{f}" for f in head + [f for f in files if f not in head]]
 
@@ -336,9 +341,11 @@ _PASSED = re.compile(r"^=*\s*(\d+) passed", re.M)
 #: to 19 on the two cores and pass alone: a failure there is no verdict
 #: (deselected and the suite run again, noted in the row).  SIGINT during
 #: a slowed write: the run exited 0 instead of 130 (embedded three times,
-#: distributed once).
+#: distributed once).  The scripted launcher's race of a rank's SIGKILL at
+#: 0.3 s against rank 0's MPI error at 0.6 s: rank 0 first at a load of 20.
 LOAD_FLAKY = {"tests/test_output_safety.py::test_interrupted_embedded_run_leaves_no_partial_file",
-              "tests/test_output_safety.py::test_interrupted_distributed_run_leaves_no_partial_file"}
+              "tests/test_output_safety.py::test_interrupted_distributed_run_leaves_no_partial_file",
+              "tests/test_fault_injection.py::test_survivor_mpi_error_does_not_hide_the_lost_rank"}
 _ROW = re.compile(r"^\s*(\d+) (killed|survived)\s+([\d.]+) s  (.*?)  \[(.*)\]$")
 _DEADLINE = re.compile(r"hypothesis\.errors\.(DeadlineExceeded|FlakyFailure)")
 
