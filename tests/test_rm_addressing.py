@@ -267,3 +267,33 @@ def test_atan_runs_are_exact_quotient_intervals(rm_size, atan_bits):
         assert (inside == cell).all() if len(inside) else cell == rm_size // 2
         if lo < 0:
             assert cell == rm_size // 2
+
+
+@pytest.mark.parametrize("rm_size,atan_bits", [(180, 10), (180, 4), (64, 6), (361, 12), (7, 4)])
+def test_at_least_is_exact_on_the_run_bounds(rm_size, atan_bits):
+    """visa.fast.normal_shader.at_least, the cell cache's compare a / zn >= T(key), on every
+    run bound the kernel asks about, at quotients exactly on it and one numerator step either
+    side: exact rationals decide (a quotient on a bound belongs to the cell above it).  Small
+    mantissas put bounds above 2^atan_bits, where the compare shifts the product, not a."""
+    from fractions import Fraction
+    tab = atan_table(rm_size, atan_bits)
+    runs, _ = K.atan_runs(tab, rm_size)
+    m = 1 << atan_bits
+    nkeys = tab.size
+    keys = sorted({int(k) for k in runs.reshape(-1) if 0 <= k < nkeys})
+    shifted = 0
+    for k in keys:
+        e, q = k // m + fx.Q_EXP_MIN, k % m + m
+        t = Fraction(q) * Fraction(2) ** (e - atan_bits)
+        shifted += e >= atan_bits
+        for zn in (t.denominator * j for j in (1, 2, 3, 5, 7, 11)):
+            a = int(t * zn)
+            if zn > P16_MAX or a > (1 << 15):
+                break
+            for aa in (a - 1, a, a + 1):
+                if 0 < aa <= 1 << 15:
+                    assert K.at_least(aa, zn, k, atan_bits) == (Fraction(aa, zn) >= t), (aa, zn, k)
+    # at 180 cells and 4 mantissa bits the bounds of 86..89 degrees (tan >= 16) take the
+    # shifted branch
+    if (rm_size, atan_bits) == (180, 4):
+        assert shifted > 0
