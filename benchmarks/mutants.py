@@ -66,6 +66,7 @@ class Mutant:
     new: str
     what: str
     first: tuple[str, ...] = ()       # test files to run before the rest
+    equiv: str = ""                   # why a survivor changes nothing observable (one line)
 
 
 M = Mutant
@@ -97,7 +98,9 @@ MUTANTS: list[Mutant] = [
       "zlo = ((ax if ax < ay else ay) * zn_k) >> 16",
       "kernel rim clamp from min(|xn|, |yn|) instead of the max", SHADER),
     M("shader", "visa/fast/kernel.py", "rm_touch[i2, i1] = 1", "rm_touch[i1, i2] = 1",
-      "kernel: lazy-RM touch map transposed", ("test_lazy_rm.py",) + SHADER),
+      "kernel: lazy-RM touch map transposed", ("test_lazy_rm.py",) + SHADER,
+      equiv="rm_touch is read only as its sum (rm_cells_addressed, visa/renderer.py end_frame) and a "
+            "transpose maps the touched cells of the square map one to one: same count, same images"),
     M("shader", "visa/fast/normal_shader.py", "        return a >= ((q * zn) << sh)",
       "        return a > ((q * zn) << sh)",
       "cell cache: a quotient exactly on a cell boundary kept in the old cell", SHADER),
@@ -346,7 +349,7 @@ _PASSED = re.compile(r"^=*\s*(\d+) passed", re.M)
 LOAD_FLAKY = {"tests/test_output_safety.py::test_interrupted_embedded_run_leaves_no_partial_file",
               "tests/test_output_safety.py::test_interrupted_distributed_run_leaves_no_partial_file",
               "tests/test_fault_injection.py::test_survivor_mpi_error_does_not_hide_the_lost_rank"}
-_ROW = re.compile(r"^\s*(\d+) (killed|survived)\s+([\d.]+) s  (.*?)  \[(.*)\]$")
+_ROW = re.compile(r"^\s*(\d+) (killed|survived|equivalent)\s+([\d.]+) s  (.*?)  \[(.*)\]$")
 _DEADLINE = re.compile(r"hypothesis\.errors\.(DeadlineExceeded|FlakyFailure)")
 
 
@@ -406,6 +409,8 @@ def run_one(idx: int, mutant: Mutant | None, base: Path, timeout: float, wb: Pat
             verdict, by = "killed", f"exit {rc} (no failing test named: see the log)"
     if flaky:
         by += f" (failed under load, deselected: {', '.join(t.split('::')[-1] for t in flaky)})"
+    if verdict == "survived" and mutant is not None and mutant.equiv:
+        verdict = "equivalent"
     shutil.rmtree(copy, ignore_errors=True)
     return {"id": idx, "area": mutant.area if mutant else "-", "file": mutant.file if mutant else "-",
             "what": mutant.what if mutant else "unmutated copy (must pass)",
@@ -417,13 +422,16 @@ def table_markdown(rows: list[dict], wall: float, tree: str = "") -> str:
     for r in rows:
         if r["id"] == 0 and r["verdict"] in ("survived", "killed"):
             r = dict(r, verdict="suite passes" if r["verdict"] == "survived" else "SUITE FAILS")
+        if r["verdict"] == "equivalent" and r["id"]:
+            r = dict(r, by=f"{MUTANTS[r['id'] - 1].equiv} ({r['by']})" if r["by"] else MUTANTS[r["id"] - 1].equiv)
         lines.append(f"| {r['id']} | {r['area']} | `{r['file']}` | {r['what']} | {r['verdict']} | "
                      f"{r['by'].replace('|', '/')} | {r['wall_s']:.0f} |".replace(" | 0 |", " | - |"))
-    killed = sum(r["verdict"] == "killed" for r in rows if r["id"])
+    count = {v: sum(r["verdict"] == v for r in rows if r["id"]) for v in ("killed", "equivalent", "survived")}
     ran = sum(1 for r in rows if r["id"] and r["verdict"] != "not run")
     n = sum(1 for r in rows if r["id"])
     lines.append("")
-    lines.append(f"{killed} of {ran} mutants run killed ({n} in the list); wall time {wall / 60:.0f} min "
+    lines.append(f"{ran} of the {n} mutants run: {count['killed']} killed, {count['equivalent']} equivalent "
+                 f"(argued in the row), {count['survived']} survived; wall time {wall / 60:.0f} min "
                  f"(`python benchmarks/mutants.py`, tree {tree}, {time.strftime('%Y-%m-%d')}).")
     return "\n".join(lines)
 
@@ -473,6 +481,8 @@ def main(argv=None) -> int:
         for i, m in enumerate(MUTANTS, 1):            # the list's text, and the ones not run
             if i in rows:
                 rows[i].update(area=m.area, file=m.file, what=m.what)
+                if rows[i]["verdict"] == "survived" and m.equiv:
+                    rows[i]["verdict"] = "equivalent"
             else:
                 rows[i] = {"id": i, "area": m.area, "file": m.file, "what": m.what, "verdict": "not run",
                            "by": "", "wall_s": 0.0}
