@@ -297,3 +297,20 @@ def test_at_least_is_exact_on_the_run_bounds(rm_size, atan_bits):
     # shifted branch
     if (rm_size, atan_bits) == (180, 4):
         assert shifted > 0
+
+
+@pytest.mark.parametrize("rm_size,atan_bits", [(180, 10), (45, 6), (720, 12), (7, 4)])
+def test_atan_table_entry_is_the_cell_containing_the_angle(rm_size, atan_bits):
+    """visa.normal_shader.atan_table: the entry of key (e, m) is the cell c whose angle
+    interval [(c / rm_size - 1/2) pi, ((c + 1) / rm_size - 1/2) pi) holds arctan of the key's
+    mid quotient q = (1 + (m + 1/2) / 2^M) 2^e: tan of the cell's bounds brackets q (the
+    cell containing the angle, not the nearest cell boundary)."""
+    tab = atan_table(rm_size, atan_bits).astype(np.int64)
+    e = np.arange(fx.Q_EXP_MIN, fx.Q_EXP_MAX + 1, dtype=np.float64)[:, None]
+    m = np.arange(1 << atan_bits, dtype=np.float64)[None, :]
+    q = (1.0 + (m + 0.5) / (1 << atan_bits)) * np.exp2(e)
+    lo = np.where(tab > 0, np.tan((tab / rm_size - 0.5) * np.pi), -np.inf)
+    hi = np.where(tab < rm_size - 1, np.tan(((tab + 1) / rm_size - 0.5) * np.pi), np.inf)
+    bad = ~((lo <= q) & (q < hi))
+    assert not bad.any(), f"{bad.sum()} entries, first at (e, m) = {np.argwhere(bad)[0]}"
+    assert tab[0, 0] == rm_size // 2 and tab[-1, -1] == rm_size - 1
