@@ -156,7 +156,9 @@ MUTANTS: list[Mutant] = [
       "    return -((HALF_SUB - ys + 1) >> SP)", "fast setup: a vertex on a row centre starts a row late",
       SETUP),
     M("setup", "manna/fast/setup.py", "        elif r >= b:\n            q += 1", "        elif r > b:\n            q += 1",
-      "fast setup floor division: remainder equal to the divisor not corrected", SETUP),
+      "fast setup floor division: remainder equal to the divisor not corrected", SETUP,
+      equiv="dead branch: below 2^52 division rounds monotonically and q + 1 is a float, so a / b >= q + 1 "
+            "gives fl(a / b) >= q + 1, i.e. r = a - q b < b always"),
     M("setup", "manna/fast/setup.py", "            if kk > 0:\n                nresc += 1",
       "            if kk > 1:\n                nresc += 1",
       "fast setup: normal planes up to 2x over s1.30 not rescaled", SETUP),
