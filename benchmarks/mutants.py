@@ -352,6 +352,16 @@ LOAD_FLAKY = {"tests/test_output_safety.py::test_interrupted_embedded_run_leaves
               "tests/test_output_safety.py::test_interrupted_distributed_run_leaves_no_partial_file",
               "tests/test_fault_injection.py::test_survivor_mpi_error_does_not_hide_the_lost_rank"}
 _ROW = re.compile(r"^\s*(\d+) (killed|survived|equivalent)\s+([\d.]+) s  (.*?)  \[(.*)\]$")
+_TREE = re.compile(r"^tree (\S+?)( \+ uncommitted edits)?;")
+
+
+def no_verdict(by: str) -> bool:
+    """A kill an older harness counted that this one does not: the first
+    failing test is load-flaky (LOAD_FLAKY) or a check of the list itself."""
+    test = by.split(" ")[0]
+    return test in LOAD_FLAKY or test.split("::")[0].split("/")[-1] in HARNESS_TESTS
+
+
 _DEADLINE = re.compile(r"hypothesis\.errors\.(DeadlineExceeded|FlakyFailure)")
 
 
@@ -420,21 +430,24 @@ def run_one(idx: int, mutant: Mutant | None, base: Path, timeout: float, wb: Pat
 
 
 def table_markdown(rows: list[dict], wall: float, tree: str = "") -> str:
-    lines = ["| # | area | file | slip | result | first failing test | s |", "|---|---|---|---|---|---|---|"]
+    lines = ["| # | area | file | slip | result | first failing test | s | tree |",
+             "|---|---|---|---|---|---|---|---|"]
     for r in rows:
         if r["id"] == 0 and r["verdict"] in ("survived", "killed"):
             r = dict(r, verdict="suite passes" if r["verdict"] == "survived" else "SUITE FAILS")
         if r["verdict"] == "equivalent" and r["id"]:
             r = dict(r, by=f"{MUTANTS[r['id'] - 1].equiv} ({r['by']})" if r["by"] else MUTANTS[r["id"] - 1].equiv)
         lines.append(f"| {r['id']} | {r['area']} | `{r['file']}` | {r['what']} | {r['verdict']} | "
-                     f"{r['by'].replace('|', '/')} | {r['wall_s']:.0f} |".replace(" | 0 |", " | - |"))
+                     f"{r['by'].replace('|', '/')} | {r['wall_s']:.0f} | {r.get('tree') or tree} |"
+                     .replace(" | 0 |", " | - |"))
     count = {v: sum(r["verdict"] == v for r in rows if r["id"]) for v in ("killed", "equivalent", "survived")}
     ran = sum(1 for r in rows if r["id"] and r["verdict"] != "not run")
     n = sum(1 for r in rows if r["id"])
     lines.append("")
+    trees = sorted({r.get("tree") or tree for r in rows if r["verdict"] != "not run"} - {""})
     lines.append(f"{ran} of the {n} mutants run: {count['killed']} killed, {count['equivalent']} equivalent "
                  f"(argued in the row), {count['survived']} survived; wall time {wall / 60:.0f} min "
-                 f"(`python benchmarks/mutants.py`, tree {tree}, {time.strftime('%Y-%m-%d')}).")
+                 f"(`python benchmarks/mutants.py`, tree {', '.join(trees)}, {time.strftime('%Y-%m-%d')}).")
     return "\n".join(lines)
 
 
@@ -469,12 +482,16 @@ def main(argv=None) -> int:
         rows = {}
         for path in args.table_from:
             if path.endswith(".log"):              # a run's printed rows (one cut short)
+                tree = ""
                 for ln in Path(path).read_text().splitlines():
+                    t = _TREE.match(ln)
+                    if t:
+                        tree = t.group(1) + (" + edits" if t.group(2) else "")
                     m = _ROW.match(ln)
-                    if m:
+                    if m and not no_verdict(m.group(5)):
                         rows[int(m.group(1))] = {"id": int(m.group(1)), "verdict": m.group(2),
                                                  "wall_s": float(m.group(3)), "what": m.group(4),
-                                                 "by": m.group(5), "area": "-", "file": "-"}
+                                                 "by": m.group(5), "area": "-", "file": "-", "tree": tree}
                 continue
             with open(path, newline="") as f:
                 for r in csv.DictReader(f):
@@ -531,6 +548,7 @@ def main(argv=None) -> int:
     rows = []
     for i in ids:
         r = run_one(i, MUTANTS[i - 1] if i else None, base, args.timeout, wb)
+        r["tree"] = head
         rows.append(r)
         print(f"{r['id']:3d} {r['verdict']:8s} {r['wall_s']:7.1f} s  {r['what']}  [{r['by']}]", flush=True)
     wall = time.monotonic() - t0
