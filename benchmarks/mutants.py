@@ -227,6 +227,7 @@ def make_copy(dest: Path, mutant: Mutant | None, src_root: Path = ROOT, keep_tim
 
 
 PACKAGES = ("visa", "manna", "network", "mannavisa")
+TREE_MARK = ".mutants-tree"         # in a warm base: the commit its snapshot was taken from
 
 
 def _module_of(rel: str) -> str:
@@ -533,17 +534,24 @@ def main(argv=None) -> int:
     # on do not reach later mutants
     if args.warm_base:                       # another run's warmed tree (and its tree's state)
         wb = Path(args.warm_base)
+        mark = wb / TREE_MARK
+        tree = mark.read_text().strip() if mark.exists() else "?"
     else:
+        head = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=ROOT, capture_output=True,
+                              text=True).stdout.strip()
+        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], cwd=ROOT,
+                               capture_output=True, text=True).stdout.strip()
+        tree = head + (" + uncommitted edits" if dirty else "")
         snapshot = base / "snapshot"
         if snapshot.exists():
             shutil.rmtree(snapshot)
         make_copy(snapshot, None, keep_times=True)
         wb = warm_base(base, snapshot)
-    head = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=ROOT, capture_output=True,
-                          text=True).stdout.strip()
-    dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], cwd=ROOT,
-                           capture_output=True, text=True).stdout.strip()
-    print(f"tree {head}{' + uncommitted edits' if dirty else ''}; copies in {base}", flush=True)
+        (wb / TREE_MARK).write_text(tree + "\n")
+    head = tree.split(" ")[0]
+    dirty = tree != head
+    # the tree the copies were made from (with --warm-base: that run's tree)
+    print(f"tree {tree}; copies in {base}", flush=True)
     t0 = time.monotonic()
     rows = []
     for i in ids:
