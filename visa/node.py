@@ -14,14 +14,6 @@ import numpy as np
 from . import paramset
 from .renderer import PS, VisaRenderer
 
-#: a VISA's statistics of one frame (VisaRenderer.end_frame's, plus the
-#: node's end and busy times): counters are ints, times float seconds; the
-#: run driver checks every channel result against exactly these keys
-STAT_COUNTS = ("parameter_sets", "scanlines", "pixels_generated", "pixels_written", "pixels_hidden",
-               "z_comparisons", "z_comparisons_skipped", "fcm_init_entries", "rm_entries_loaded",
-               "rm_cells_addressed")
-STAT_TIMES = ("fb_stall_s", "fcm_init_s", "end_s", "busy_s")
-
 
 class VisaNode:
     def __init__(self, channel: int, name: str, cfg: dict, lighting):

@@ -33,11 +33,11 @@ from network.host.wire import (MAX_ENVELOPE_BYTES, decode_envelope, encode_envel
 from network.model.links import HORIZON_TICKS, TICK, NetworkModel
 from network.model.topology import Topology
 from visa import paramset
-from visa.node import STAT_COUNTS, STAT_TIMES, VisaNode
+from visa.node import VisaNode
 
 from ..errors import ConfigError
 from ..output import write_png
-from ..stats import bottleneck
+from ..stats import CHANNEL_KEYS, bottleneck
 from . import protocol as proto
 from .frames import RunScene, composite, composite_planes, image_name
 
@@ -98,7 +98,11 @@ def _check_schedule(sched, n_chan):
         raise _bad(who, "bad network end time")
 
 
-_STAT_KEYS = set(STAT_COUNTS + STAT_TIMES)
+#: a VISA rank's statistics of one frame: the stats.json channel keys the
+#: run writes (mannavisa/stats.py), times (``_s``) float seconds, counts ints
+_STAT_KEYS = {k for k, (by, _) in CHANNEL_KEYS.items() if by in ("both", "run")}
+STAT_TIMES = tuple(sorted(k for k in _STAT_KEYS if k.endswith("_s")))
+STAT_COUNTS = tuple(sorted(_STAT_KEYS - set(STAT_TIMES)))
 
 
 def _check_result(r, body, n_chan, npix):
