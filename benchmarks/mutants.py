@@ -349,7 +349,10 @@ _PASSED = re.compile(r"^=*\s*(\d+) passed", re.M)
 #: a slowed write: the run exited 0 instead of 130 (embedded three times,
 #: distributed once).  The scripted launcher's race of a rank's SIGKILL at
 #: 0.3 s against rank 0's MPI error at 0.6 s: rank 0 first at a load of 20.
-LOAD_FLAKY = {"tests/test_output_safety.py::test_interrupted_embedded_run_leaves_no_partial_file",
+#: A faulty job's whole wall time (start-up included) under 10 s: 18 to 27 s
+#: at a load of 20 (every parameter, the test alone too).
+LOAD_FLAKY = {"tests/test_run_faults.py::test_failing_rank_ends_job",
+              "tests/test_output_safety.py::test_interrupted_embedded_run_leaves_no_partial_file",
               "tests/test_output_safety.py::test_interrupted_distributed_run_leaves_no_partial_file",
               "tests/test_fault_injection.py::test_survivor_mpi_error_does_not_hide_the_lost_rank"}
 _ROW = re.compile(r"^\s*(\d+) (killed|survived|equivalent)\s+([\d.]+) s  (.*?)  \[(.*)\]$")
@@ -360,7 +363,7 @@ def no_verdict(by: str) -> bool:
     """A kill an older harness counted that this one does not: the first
     failing test is load-flaky (LOAD_FLAKY) or a check of the list itself."""
     test = by.split(" ")[0]
-    return test in LOAD_FLAKY or test.split("::")[0].split("/")[-1] in HARNESS_TESTS
+    return test.split("[")[0] in LOAD_FLAKY or test.split("::")[0].split("/")[-1] in HARNESS_TESTS
 
 
 _DEADLINE = re.compile(r"hypothesis\.errors\.(DeadlineExceeded|FlakyFailure)")
@@ -394,7 +397,7 @@ def run_one(idx: int, mutant: Mutant | None, base: Path, timeout: float, wb: Pat
         # a hypothesis deadline missed on a loaded machine is not a verdict:
         # that test is deselected and the suite runs again (noted in the row)
         f = _FAILED.search(out or "")
-        if f and rc not in (0, None) and (_DEADLINE.search(out) or f.group(1) in LOAD_FLAKY) and len(flaky) < 3:
+        if f and rc not in (0, None) and (_DEADLINE.search(out) or f.group(1).split("[")[0] in LOAD_FLAKY) and len(flaky) < 3:
             flaky.append(f.group(1))
             continue
         # pytest itself ended by a signal from outside (SIGTERM, SIGKILL),
@@ -489,7 +492,7 @@ def main(argv=None) -> int:
                     if t:
                         tree = t.group(1) + (" + edits" if t.group(2) else "")
                     m = _ROW.match(ln)
-                    if m and not no_verdict(m.group(5)):
+                    if m and not (int(m.group(1)) and no_verdict(m.group(5))):   # row 0 as it came out
                         rows[int(m.group(1))] = {"id": int(m.group(1)), "verdict": m.group(2),
                                                  "wall_s": float(m.group(3)), "what": m.group(4),
                                                  "by": m.group(5), "area": "-", "file": "-", "tree": tree}
