@@ -450,7 +450,8 @@ def table_markdown(rows: list[dict], wall: float, tree: str = "") -> str:
     lines.append("")
     trees = sorted({r.get("tree") or tree for r in rows if r["verdict"] != "not run"} - {""})
     lines.append(f"{ran} of the {n} mutants run: {count['killed']} killed, {count['equivalent']} equivalent "
-                 f"(argued in the row), {count['survived']} survived; wall time {wall / 60:.0f} min "
+                 f"(argued in the row), {count['survived']} survived; wall time {wall / 60:.0f} min, the rows' own "
+                 f"times {sum(r['wall_s'] for r in rows) / 60:.0f} min "
                  f"(`python benchmarks/mutants.py`, tree {', '.join(trees)}, {time.strftime('%Y-%m-%d')}).")
     return "\n".join(lines)
 
