@@ -22,6 +22,7 @@ from .studies.bandwidth import bandwidth_study, knee, parse_sweep, summary
 from .studies.paper import format_table, paper_rows
 from .system.driver import render_frames, summarize
 from .system.run import run
+from .system.trace import Trace, parse_frames
 
 
 def _common(p: argparse.ArgumentParser):
@@ -33,13 +34,29 @@ def _common(p: argparse.ArgumentParser):
     p.add_argument("--force", action="store_true", help="overwrite an existing run in --out")
 
 
+def _trace_opts(p: argparse.ArgumentParser):
+    p.add_argument("--trace", action="store_true",
+                   help="write the virtual timeline to DIR/trace.json (Chrome trace format: Perfetto, chrome://tracing)")
+    p.add_argument("--trace-frames", metavar="A:B", default=None,
+                   help="trace frames A to B-1 only (implies --trace)")
+
+
+def _trace_of(args, cfg):
+    """The Trace to fill (None without --trace); checks --trace-frames."""
+    if not (args.trace or args.trace_frames is not None):
+        return None
+    return Trace(parse_frames(args.trace_frames, args.frames), {"config": Path(args.config).name})
+
+
 def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="mannavisa", description="MANNA + VISA emulator")
     sub = ap.add_subparsers(dest="cmd", required=True)
     r = sub.add_parser("render", help="single-process pipeline: render frames of a config")
     _common(r)
+    _trace_opts(r)
     r = sub.add_parser("run", help="distributed emulation: MANNA nodes + VISA renderers over the crossbar")
     _common(r)
+    _trace_opts(r)
     r.add_argument("--np", type=int, default=None, help="OS processes (default: channels + 1)")
     r.add_argument("--embedded", action="store_true", help="every role in this process (in-process transport)")
     r.add_argument("--timeout", type=float, default=None, help="end the job after this many seconds")
@@ -64,11 +81,15 @@ def cmd_render(args) -> int:
     cfg = load_config(args.config, args.overrides)
     if args.frames < 1:
         raise UserError(f"--frames: must be at least 1, got {args.frames}")
+    trace = _trace_of(args, cfg)
     out = prepare_out(args.out, args.force)
-    images, per_frame, mesh = render_frames(cfg, args.frames, out, progress=sys.stderr.isatty())
+    images, per_frame, mesh = render_frames(cfg, args.frames, out, progress=sys.stderr.isatty(),
+                                            trace=trace)
     tot = summarize(per_frame)
     stats = {"config": args.config, "frames": args.frames, "mesh": mesh.name,
              "per_frame": per_frame, "totals": tot}
+    if trace is not None:
+        trace.write(Path(out) / "trace.json")
     write_json(Path(out) / "stats.json", stats)
     write_text(Path(out) / "config.toml", dump_config(cfg))
     print(f"{args.frames} frame(s): {tot.get('parameter_sets', 0)} parameter sets, "
@@ -97,12 +118,15 @@ def _table(stats: dict, wall: float) -> str:
 
 def _run_and_write(cfg, args, tp) -> int:
     t0 = time.perf_counter()
+    trace = _trace_of(args, cfg) if tp.rank == 0 else None
     stats, _ = run(cfg, tp, frames=args.frames, out_dir=args.out,
-                   progress=tp.rank == 0 and sys.stderr.isatty())
+                   progress=tp.rank == 0 and sys.stderr.isatty(), trace=trace)
     if tp.rank == 0:
         wall = time.perf_counter() - t0
         stats["wall_time_s"] = wall
         stats["processes"] = tp.size
+        if trace is not None:
+            trace.write(Path(args.out) / "trace.json")
         write_json(Path(args.out) / "stats.json", stats)
         write_text(Path(args.out) / "config.toml", dump_config(cfg))
         print(_table(stats, wall))
@@ -116,6 +140,7 @@ def cmd_run(args) -> int:
     if cfg["visa"]["rm_lazy"]:
         raise ConfigError(f"{args.config}: visa.rm_lazy: only `mannavisa render` computes lazy "
                           "maps (a distributed run computes each map a frame ahead)")
+    _trace_of(args, cfg)                                # --trace-frames checked up front
     if under_mpi():
         return cmd_run_worker(args)
     prepare_out(args.out, args.force)
@@ -127,6 +152,10 @@ def cmd_run(args) -> int:
     wargs = [args.config, "--out", args.out, "--frames", str(args.frames)]
     for o in args.overrides:
         wargs += ["--set", o]
+    if args.trace:
+        wargs.append("--trace")
+    if args.trace_frames is not None:
+        wargs += ["--trace-frames", args.trace_frames]
     rc = 1
     try:
         rc = launch(wargs, np_, timeout=args.timeout)

@@ -6,6 +6,14 @@ Queueing: a batch starts when it has arrived and the previous one is done
 the link).  Reflectance maps arriving in a frame are
 loaded (one RM word per 25 ns clock) into the RM bank the next frame
 will use, while this frame shades from the other bank.
+
+Each frame leaves its timeline in ``VisaNode.timeline``: one row per
+interval of the VISA's virtual clock, (kind, start ps, end ps, count,
+delivery), in time order: triangle batches rendered (count: parameter
+sets), waits for a delivery that has not arrived, RM loads (count: RM
+entries) and the Z-filter's FCM segment init (count: entries, delivery
+-1).  The times are the model's own: the kernel reports the time it
+reached each batch's gate.
 """
 from __future__ import annotations
 
@@ -15,12 +23,18 @@ from . import paramset
 from .renderer import PS, VisaRenderer
 
 
+#: kinds of the timeline's intervals
+TL_TRIANGLES, TL_WAIT, TL_RM_LOAD, TL_FCM_INIT = range(4)
+TIMELINE_COLUMNS = 5        # kind, start ps, end ps, count, delivery index
+
+
 class VisaNode:
     def __init__(self, channel: int, name: str, cfg: dict, lighting):
         self.channel, self.name = channel, name
         self.r = VisaRenderer(cfg, lighting)
         self.busy = 0.0
         self.stall = 0.0
+        self.timeline = np.zeros((0, TIMELINE_COLUMNS), np.int64)
 
     def frame(self, items, next_slot: int = 3) -> dict:
         """items: [(arrival_s, kind, body)] in arrival order; kind "pset" with
@@ -62,35 +76,63 @@ class VisaNode:
         a_ps = np.rint(arrival / PS).astype(np.int64)       # == int(round(arrival / PS))
         busy = 0
         src = _Sources(streams)
+        tl = []
         # runs of batches between reflectance-map loads
         rm_pos = np.nonzero(is_rm[order])[0].tolist()
         bounds = [-1, *rm_pos, len(order)]
         for j in range(len(bounds) - 1):
             seg = order[bounds[j] + 1:bounds[j + 1]]
             if len(seg):
-                busy += self._render(src, stream[seg], start[seg], count[seg], a_ps[seg])
+                busy += self._render(src, seg, stream[seg], start[seg], count[seg], a_ps[seg], tl)
             if j < len(bounds) - 2:
                 i = int(order[bounds[j + 1]])
                 a = int(a_ps[i])
                 if r.t < a:
+                    tl.append([[TL_WAIT, r.t, a, 0, i]])
                     r.t = a
                 m = maps[i]
                 r.load_rm(next_slot, m)   # for the next frame
                 dt = int(m.size) * r.t_pix
+                tl.append([[TL_RM_LOAD, r.t, r.t + dt, int(m.size), i]])
                 r.t += dt
                 busy += dt
+        t_init = r.t
         st = r.end_frame()
         busy += st["fcm_init_entries"] * r.t_pix
+        tl.append([[TL_FCM_INIT, t_init, r.t, st["fcm_init_entries"], -1]])
+        self.timeline = np.concatenate([np.asarray(x, np.int64).reshape(-1, TIMELINE_COLUMNS) for x in tl])
         st["end_s"] = r.t * PS
         st["busy_s"] = busy * PS
         self.busy += busy * PS
         self.stall += st["fb_stall_s"]
         return st
 
-    def _render(self, src, stream, start, count, arrival) -> int:
+    def _render(self, src, seg, stream, start, count, arrival, tl) -> int:
+        """Render the batches seg (delivery indices) in one kernel call;
+        their waits and batches go to the timeline tl."""
         fields, side, gate = src.gather(stream, start, count, arrival)
         dt = self.r.render(None, side, fields=fields, gate=gate)
+        if self.r.last_reached is not None:
+            tl.append(_batch_rows(seg, count, arrival, self.r.last_reached, self.r.t))
         return dt - self.r.last_idle
+
+
+def _batch_rows(seg, count, arrival, reached, t_end) -> np.ndarray:
+    """Timeline rows of batches rendered in one kernel call: batch b was
+    reached at reached[first_b], starts at max(that, arrival_b) (waiting
+    in between) and ends where the next batch is reached."""
+    keep = count > 0
+    seg, count, arrival = seg[keep], count[keep], arrival[keep]
+    first = np.cumsum(count) - count
+    r = reached[first]
+    begin = np.maximum(r, arrival)
+    end = np.append(r[1:], t_end)
+    rows = np.zeros((2 * len(seg), TIMELINE_COLUMNS), np.int64)
+    rows[0::2] = np.stack([np.full(len(seg), TL_WAIT), r, arrival, np.zeros(len(seg), np.int64), seg], 1)
+    rows[1::2] = np.stack([np.full(len(seg), TL_TRIANGLES), begin, end, count, seg], 1)
+    keep = np.ones(len(rows), bool)
+    keep[0::2] = arrival > r             # a wait only where the batch was late
+    return rows[keep]
 
 
 class _Sources:

@@ -91,8 +91,10 @@ class VisaRenderer:
         its extension record in modes 3/4) or of unpacked fields (the
         extension bytes under fields["ext"]); returns its VISA time in ps
         (self.last_idle: of which waiting at gates, the arrival times of
-        batches)."""
+        batches; self.last_reached[k]: the time the pipeline reached gate k,
+        -1 where gate[k] is -1)."""
         self.last_idle = 0
+        self.last_reached = None
         if fields is not None:
             f = fields
         elif np.ndim(packed) == 2 and packed.shape[1] > paramset.record_size(self.layout):
@@ -113,6 +115,8 @@ class VisaRenderer:
             if (modes == MODE_PHONG).any():
                 raise ParamsetError("phong parameter sets arrived without their side data")
             side = _NO_SIDE      # read only by phong parameter sets (mode 2), none here
+        # the kernel returns in each gate the time it reached it
+        reached = np.full(n, -1, np.int64) if gate is None else np.array(gate, np.int64)
         hues = f["hue"] * (360.0 / 65536.0)
         sats = f["sat"] / 255.0
         t0 = self.t
@@ -126,9 +130,10 @@ class VisaRenderer:
             self.local_viewer, hues, sats, coef, vdir, spec,
             self.bank_plain, self.t_tri, self.t_scan, self.t_pix, self.t_fbw, self.t_bank,
             self.bank_ring, self.bank_head, self.bank_last, self.t, self.counters, self.rm_touch,
-            self.zn_k, np.full(n, -1, np.int64) if gate is None else gate,
+            self.zn_k, reached,
             self.atan_runs, self.atan_centre_hi)
         self.last_idle = int(self.counters[C_IDLE_PS])
+        self.last_reached = reached
         self.counters[C_IDLE_PS] = 0
         return self.t - t0
 

@@ -19,6 +19,7 @@ from visa.shading import METHODS
 
 from ..output import write_png
 from .frames import RunScene, image_name
+from .trace import trace_render_frame
 
 #: geometry stats every frame record starts with, in this order
 STAT_KEYS = ("triangles_in", "culled", "outside", "clipped", "nonfinite", "degenerate", "empty",
@@ -35,6 +36,7 @@ class ChannelFrame:
     stats: dict
     out: NodeOutput
     coverage: np.ndarray | None = None  # (H, W) bool
+    clock_ps: tuple = (0, 0, 0)         # VISA clock at the frame's start, render end, frame end
 
 
 class FrameDriver:
@@ -71,6 +73,7 @@ class FrameDriver:
         lt = self.scene.lightings[c.name]
         vr = self.visas[c.name]
         vr.begin_frame()
+        t_start = vr.t
         out = node_frame(self.mesh, self.cfg, lt, model, c.view, c.proj)
         computed = 0
         if self.lazy:
@@ -85,6 +88,7 @@ class FrameDriver:
             if computed:
                 vr.load_rm(0, maps)
         vr.render(out.packed, out.side)
+        t_render = vr.t
         cov = None
         if self.coverage:
             h, w = vr.height, vr.width
@@ -98,11 +102,12 @@ class FrameDriver:
         st["visa_time_s"] = vr.t * PS
         img = vr.image().copy()
         st["wall_s"] = time.perf_counter() - t0
-        return ChannelFrame(c.name, img, st, out, cov)
+        return ChannelFrame(c.name, img, st, out, cov, (t_start, t_render, vr.t))
 
 
-def render_frames(cfg: dict, frames: int = 1, out_dir=None, progress=False):
+def render_frames(cfg: dict, frames: int = 1, out_dir=None, progress=False, trace=None):
     """Render `frames` frames of every channel; returns (images, stats, mesh).
+    trace: a system.trace.Trace to fill with the traced frames.
 
     images: {channel: last image}; stats: per-frame list of per-channel dicts.
     Files (when out_dir): frame%04d.png for one channel, else
@@ -117,11 +122,14 @@ def render_frames(cfg: dict, frames: int = 1, out_dir=None, progress=False):
     one = len(drv.chans) == 1
     for f in it:
         fst = {}
-        for cf in drv.frame(f):
+        cfs = drv.frame(f)
+        for cf in cfs:
             fst[cf.name] = cf.stats
             images[cf.name] = cf.image
             if out_dir is not None:
                 write_png(Path(out_dir) / image_name(f, None if one else cf.name), cf.image)
+        if trace is not None and trace.traced(f):
+            trace_render_frame(trace, f, [(cf.name, cf.clock_ps, cf.stats) for cf in cfs])
         per_frame.append(fst)
     return images, per_frame, drv.mesh
 

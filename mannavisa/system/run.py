@@ -33,12 +33,13 @@ from network.host.wire import (MAX_ENVELOPE_BYTES, decode_envelope, encode_envel
 from network.model.links import HORIZON_TICKS, TICK, NetworkModel
 from network.model.topology import Topology
 from visa import paramset
-from visa.node import VisaNode
+from visa.node import TIMELINE_COLUMNS, TL_FCM_INIT, VisaNode
 
 from ..errors import ConfigError
 from ..output import write_png
 from . import protocol as proto
 from .frames import RunScene, composite, composite_planes, image_name
+from .trace import RunFrame, to_ps, trace_end
 
 
 def _fault_hook(rank: int, frame: int):
@@ -100,7 +101,7 @@ def _check_schedule(sched, n_chan):
 def _check_result(r, body, n_chan, npix):
     who = f"rank {r}"
     for c in body["channels"]:
-        if not (isinstance(c, dict) and {"channel", "stats", "image", "planes"} <= set(c)
+        if not (isinstance(c, dict) and {"channel", "stats", "image", "planes", "timeline"} <= set(c)
                 and type(c["channel"]) is int and 0 <= c["channel"] < n_chan
                 and isinstance(c["stats"], dict) and isinstance(c["planes"], list)):
             raise _bad(who, "malformed channel result")
@@ -115,6 +116,19 @@ def _check_result(r, body, n_chan, npix):
         img = c["image"]
         if img is not None and not (isinstance(img, bytes) and len(img) == npix * len(pl)):
             raise _bad(who, "channel image of the wrong size")
+
+
+def _check_timeline(r, tl, n_deliveries):
+    """A VISA's timeline of the frame: time-ordered intervals of known
+    kinds, each naming one of its deliveries (or none)."""
+    who = f"rank {r}"
+    if tl.dtype != np.int64 or tl.ndim != 2 or tl.shape[1] != TIMELINE_COLUMNS:
+        raise _bad(who, f"VISA timeline of shape {tl.shape}, expected (N, {TIMELINE_COLUMNS})")
+    if len(tl) and ((tl[:, 0] < 0).any() or (tl[:, 0] > TL_FCM_INIT).any() or (tl[:, 1] < 0).any()
+                    or (tl[:, 2] < tl[:, 1]).any() or (tl[:, 2] >= HORIZON_TICKS).any()
+                    or (tl[1:, 1] < tl[:-1, 2]).any() or (tl[:, 3] < 0).any()
+                    or (tl[:, 4] < -1).any() or (tl[:, 4] >= n_deliveries).any()):
+        raise _bad(who, "VISA timeline with an interval out of order or out of range")
 
 
 def placement(n_nodes: int, n_chan: int, size: int):
@@ -176,6 +190,9 @@ class Run:
         self.routes_used = set()
         self._writer = None         # background PNG writer (thread), started on first use
         self._pending = []
+        self.trace = None           # rank 0: a system.trace.Trace to fill, if tracing
+        self._t_ps = 0              # virtual time at the start of the frame, ps
+        self._links_seen = set()
 
     def _startup_rm(self):
         """Maps of frame 0 are computed and loaded before the first frame
@@ -276,7 +293,8 @@ class Run:
                 self.images[self.names[c]] = img
                 if out_dir is not None:
                     self._write(Path(out_dir) / image_name(f, self.names[c]), img)
-                res = {"channel": c, "stats": st, "image": None, "planes": []}
+                res = {"channel": c, "stats": st, "image": None, "planes": [],
+                       "timeline": pack_array(vn.timeline)}
                 planes = need.get(self.names[c], [])
                 if planes:
                     res["image"] = np.ascontiguousarray(img[..., planes]).tobytes()
@@ -435,19 +453,27 @@ class Run:
             for n in self.net.link_names:
                 links.append([n, int(res.link_bytes[n]), float(busy[n])])
         self._frame_rows = rows
+        self._frame_ready = ready
         self._frame_manna = manna
+        self._frame_net = res
         return encode_envelope("schedule", 0, {"channels": chans, "links": links,
                                                "net_end": float(res.end_time) if res else 0.0})
 
     def _collect(self, f, sched, res, out_dir):
         chst = {}
         parts = {}
+        timelines = {}
         d = self.cfg["display"]
         h, w = int(d["height"]), int(d["width"])
+        rows = self._frame_rows
+        delivered = {c: np.nonzero(rows[:, 2] == c)[0] for c in range(len(self.chans))}
         for r, data in enumerate(res):
             body = decode_envelope(data, "result", f"rank {r}").body
             _check_result(r, body, len(self.chans), h * w)
             for c in body["channels"]:
+                tl = unpack_array(c.get("timeline"), f"rank {r}")
+                _check_timeline(r, tl, len(delivered[c["channel"]]))
+                timelines[c["channel"]] = tl
                 chst[c["channel"]] = c["stats"]
                 if c.get("image") is not None:
                     parts[c["channel"]] = (c["planes"], np.frombuffer(c["image"], np.uint8).reshape(
@@ -464,14 +490,23 @@ class Run:
         for name, b, busy in sched["links"]:
             self.link_bytes[name] = self.link_bytes.get(name, 0) + b
             self.link_busy[name] = self.link_busy.get(name, 0.0) + busy
-        rows = self._frame_rows
         is_pset = rows[:, 5] == 0
         n_psets = int(rows[is_pset, 4].sum())
         self.psets += n_psets
         self.pset_bytes += int(rows[is_pset, 3].sum())
         self.wire_bytes += int(rows[:, 6].sum())
+        # the frame's timeline: where its time went, and the trace
+        fr = RunFrame(rows, self._frame_ready, self._frame_manna, self._frame_net, timelines,
+                      delivered, self.names)
+        split = fr.split({c: to_ps(s["fb_stall_s"]) for c, s in chst.items()})
+        if self.trace is not None and self.trace.traced(f):
+            fr.trace(self.trace, f, self._t_ps, self._links_seen, split)
+            if f + 1 == self.trace.frames.stop:
+                trace_end(self.trace, self._t_ps + fr.end, self._links_seen)
+        self._t_ps += fr.end
         self.per_frame.append({"frame": f, "virtual_time_s": t, "parameter_sets": n_psets,
                                "rm_entries": int(rows[~is_pset, 4].sum()),
+                               "time_by_resource_s": {k: v / 1e12 for k, v in split.items()},
                                "channels": {self.names[c]: {k: v for k, v in s.items()}
                                             for c, s in sorted(chst.items())}})
         if out_dir is None:
@@ -540,10 +575,13 @@ class Run:
         }
 
 
-def run(cfg: dict, transport, frames: int = 1, out_dir=None, progress: bool = False):
-    """Run `frames` frames; returns (stats, Run) on rank 0, (None, Run) elsewhere."""
+def run(cfg: dict, transport, frames: int = 1, out_dir=None, progress: bool = False, trace=None):
+    """Run `frames` frames; returns (stats, Run) on rank 0, (None, Run) elsewhere.
+    trace: a system.trace.Trace rank 0 fills with the traced frames."""
     r = Run(cfg, transport)
     r.frames_total = frames
+    if transport.rank == 0:
+        r.trace = trace
     it = range(frames)
     if progress and transport.rank == 0:
         it = tqdm(it, desc="frames", unit="frame", leave=False)

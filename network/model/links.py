@@ -64,7 +64,7 @@ class SimResult:
     """Outcome of ``NetworkModel.simulate``; times in seconds unless *_ticks."""
 
     def __init__(self, tick, msg_ids, delivery_ticks, ready_ticks, link_names,
-                 intervals, link_bytes, method, log):
+                 intervals, link_bytes, method, log, grants=None):
         self.tick = tick
         self.method = method
         self.log = log
@@ -72,6 +72,7 @@ class SimResult:
         self.delivery_ticks = delivery_ticks    # input order
         self.link_names = link_names
         self._intervals = intervals             # name -> (starts, ends) ticks
+        self._grants = grants or {}             # name -> message index (input order) per grant
         self.link_bytes = link_bytes
         self.link_messages = {n: int(len(intervals[n][0])) for n in link_names}
         self.start_ticks = int(ready_ticks.min()) if len(ready_ticks) else 0
@@ -121,6 +122,12 @@ class SimResult:
         """(start, end) seconds of every message on a link, in grant order."""
         s, e = self._intervals[name]
         return s * self.tick, e * self.tick
+
+    def link_grants(self, name: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(start, end) ticks and the message (index in input order) of
+        every grant of a link, in grant order."""
+        s, e = self._intervals[name]
+        return s, e, self._grants.get(name, np.zeros(0, dtype=np.int64))
 
     def delivery_of(self, msg_id: int) -> float:
         if self._index is None:
@@ -318,18 +325,20 @@ class NetworkModel:
         else:
             deliv, per_link = self._run_sweep(nbytes, ready_t, rank, rid, routes, order)
             qlog, used = None, "sweep"
-        intervals, link_bytes = {}, {}
+        intervals, link_bytes, grants = {}, {}, {}
         empty = np.zeros(0, dtype=np.int64)
         for i, n in enumerate(self.link_names):
             if i in per_link:
-                s, d, b = per_link[i]
+                s, d, b, who = per_link[i]
                 intervals[n] = (s, s + d)
                 link_bytes[n] = int(b)
+                grants[n] = who
             else:
                 intervals[n] = (empty, empty)
                 link_bytes[n] = 0
+                grants[n] = empty
         return SimResult(self.tick, ids, deliv, ready_t, self.link_names, intervals,
-                         link_bytes, used, qlog)
+                         link_bytes, used, qlog, grants)
 
     # ---------------------------------------------------------------- sweep
     def _run_sweep(self, nbytes, ready_t, rank, rid, routes, order):
@@ -388,7 +397,7 @@ class NetworkModel:
             gs = np.empty(n, dtype=np.int64)
             gs[srt] = np.arange(n, dtype=np.int64)
             dur_s = dur[srt]
-            per_link[L] = (start_s, dur_s, int(nbytes[idx].sum()))
+            per_link[L] = (start_s, dur_s, int(nbytes[idx].sum()), idx[srt])
             off = 0
             for (r, k), sz in zip(parts, sizes):
                 st = start[off:off + sz]
@@ -443,6 +452,7 @@ class NetworkModel:
         qs = {L: [deque() for _ in range(nports[L])] for L in port_of}
         starts = {L: [] for L in port_of}
         dlist = {L: [] for L in port_of}
+        who = {L: [] for L in port_of}
         deliv = [0] * M
         srcq: dict[int, deque] = {}
         for m in np.argsort(rank, kind="stable").tolist():
@@ -454,6 +464,7 @@ class NetworkModel:
             free[L] = end
             starts[L].append(now)
             dlist[L].append(d[k])
+            who[L].append(m)
             if rec:
                 rec("start", link=names[L], msg=mid[m], hop=k, end=end)
             links = routes[rid_l[m]]
@@ -510,7 +521,8 @@ class NetworkModel:
             for L in routes[rid_l[m]]:
                 byte_sum[L] += nb[m]
         per_link = {L: (np.asarray(starts[L], dtype=np.int64),
-                        np.asarray(dlist[L], dtype=np.int64), byte_sum[L]) for L in port_of}
+                        np.asarray(dlist[L], dtype=np.int64), byte_sum[L],
+                        np.asarray(who[L], dtype=np.int64)) for L in port_of}
         return np.asarray(deliv, dtype=np.int64), per_link, (q.log if log else None)
 
 

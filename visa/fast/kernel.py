@@ -72,7 +72,9 @@ def render_batch(ctrl, y0a, n1a, n2a, xrefa, xla, xra, xma, dxlua, dxrua, dxlla,
     2, 6) s3.28 coefficients), vdir (polar angle: (N, 3) view vectors) and
     spec (both).  Arrays a batch's modes do not read may be empty stand-ins.
     gate[k]: arrival (ps) of the batch whose first parameter set is k, or
-    -1; waiting for it is counted in counters[C_IDLE_PS]."""
+    -1; waiting for it is counted in counters[C_IDLE_PS].  On return such
+    a gate[k] holds the time (ps) the pipeline reached it, the end of the
+    work before the batch, so the caller sees each batch's wait and start."""
     t = t_now
     # cell cache of the two angles: (sign, cell, key run [lo, hi)); valid
     # across pixels, spans and triangles, as it depends on a / zn alone
@@ -111,6 +113,8 @@ def render_batch(ctrl, y0a, n1a, n2a, xrefa, xla, xra, xma, dxlua, dxrua, dxlla,
         mode, rmi, half, coloured, long_left, ztest, zwrite, rgbwrite = ctrl_bits(ctrl[k])
         col = colour[k]
         g = gate[k]
+        if g >= 0:
+            gate[k] = t
         if g > t:            # the batch has not arrived yet
             counters[C_IDLE_PS] += g - t
             t = g

@@ -1,0 +1,378 @@
+"""A run's virtual timeline: the Chrome Trace Event file (``--trace``:
+DIR/trace.json, the JSON Object Format that Perfetto's UI and
+chrome://tracing open) and the split of each frame's time by resource
+(stats.json ``time_by_resource_s``).
+
+Layout of the trace: one trace "process" per kind of resource and one
+track ("thread") per resource, named by metadata events:
+
+* frames: one slice per frame (the end-of-frame barriers);
+* MANNA nodes: the node's compute, cut where it sends: each slice is the
+  compute up to a send, with what was sent (parameter sets, RM maps);
+* network links: every directed link that carries traffic, its busy
+  periods (back-to-back messages merged) with bytes and messages, and a
+  counter of its utilisation per frame;
+* VISA: triangle batches rendered, waits for data, RM loads, the
+  Z-filter's FCM segment init, inside one slice per frame.
+
+Every interval is the models' own (MANNA ready times, the network
+model's grants, the VISA kernel's gate times); ts and dur are virtual
+microseconds written exactly from the integer picosecond clocks.  A new
+resource (a setup processor, a compositor) adds a group with
+``Trace.group``, its tracks with ``Trace.track`` and its intervals with
+``Trace.slice``.
+"""
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+
+from network.model.topology import natural_key
+from visa.node import TL_FCM_INIT, TL_RM_LOAD, TL_TRIANGLES, TL_WAIT
+
+from ..errors import UserError
+from ..output import atomic_write
+
+PS_PER_S = 10 ** 12
+PS_PER_US = 10 ** 6
+
+# trace processes, in display order; a new kind of resource picks an
+# order number between (e.g. a setup processor 25, a compositor 45)
+FRAMES, MANNA, LINKS, VISA = "frames", "MANNA nodes", "network links", "VISA"
+GROUP_ORDER = {FRAMES: 10, MANNA: 20, LINKS: 30, VISA: 40}
+
+VISA_SLICE = {TL_TRIANGLES: "triangles", TL_WAIT: "wait for data", TL_RM_LOAD: "RM load",
+              TL_FCM_INIT: "Z-filter init"}
+
+#: the parts of a frame's time (stats.json time_by_resource_s), the
+#: bottleneck names of the run statistics
+SPLIT_KEYS = ("manna", "link", "visa", "frame-buffer")
+
+
+def to_ps(seconds: float) -> int:
+    """A virtual time in seconds as the integer picoseconds it came from."""
+    return int(round(seconds * PS_PER_S))
+
+
+def parse_frames(spec: str | None, frames: int) -> range:
+    """--trace-frames A:B (frames A to B-1, like a Python slice; either
+    side may be left out) within a run of `frames` frames."""
+    if spec is None:
+        return range(frames)
+    a, sep, b = spec.partition(":")
+    try:
+        lo = int(a) if a.strip() else 0
+        hi = int(b) if b.strip() else frames
+    except ValueError:
+        lo = hi = None
+    if not sep or lo is None:
+        raise UserError(f"--trace-frames {spec}: expected A:B (frames A to B-1)")
+    if not 0 <= lo < hi <= frames:
+        raise UserError(f"--trace-frames {spec}: out of range for a run of {frames} frame(s) "
+                        f"(0 <= A < B <= {frames})")
+    return range(lo, hi)
+
+
+class Trace:
+    """Chrome Trace Event records, kept as integer picoseconds in columns
+    (numpy arrays: a long run's trace stays small until written).
+    Process and thread ids are given at write time from the groups' order
+    numbers and the tracks' sort keys, so they do not depend on the order
+    in which tracks appeared."""
+
+    def __init__(self, frames: range, meta: dict | None = None):
+        self.frames = frames
+        self.meta = dict(meta or {})
+        self._groups: dict[str, int] = {}
+        self._tracks: dict[str, dict[str, tuple]] = {}
+        self._chunks: list[tuple] = []     # (group, track, ph, names, t0, t1, args)
+
+    def traced(self, f: int) -> bool:
+        return f in self.frames
+
+    def group(self, name: str, order: int | None = None):
+        if name not in self._groups:
+            self._groups[name] = GROUP_ORDER.get(name, 100) if order is None else order
+            self._tracks[name] = {}
+
+    def track(self, group: str, name: str, key=None):
+        self.group(group)
+        self._tracks[group].setdefault(name, natural_key(name) if key is None else key)
+
+    def slices(self, group: str, track: str, names, t0, t1, args: dict | None = None):
+        """Complete events (ph X) from t0 to t1 ps (arrays, or scalars for
+        one event).  names: one name or one per event; args: {key: one
+        value or one per event} (ints, floats or strings)."""
+        t0 = np.atleast_1d(np.asarray(t0, np.int64))
+        t1 = np.atleast_1d(np.asarray(t1, np.int64))
+        if t0.shape != t1.shape or (t1 < t0).any() or (t0 < 0).any():
+            raise ValueError(f"{group}/{track}: slices must start at >= 0 and end after they start")
+        self.track(group, track)
+        self._chunks.append((group, track, "X", names, t0, t1, args or {}))
+
+    def slice(self, group: str, track: str, name: str, t0: int, t1: int, args: dict | None = None):
+        self.slices(group, track, name, t0, t1, args)
+
+    def instant(self, group: str, track: str, name: str, t: int, args: dict | None = None):
+        self.track(group, track)
+        t = np.atleast_1d(np.asarray(t, np.int64))
+        self._chunks.append((group, track, "i", name, t, t, args or {}))
+
+    def counter(self, group: str, name: str, t: int, values: dict):
+        """A counter (ph C, process-wide) from t ps on."""
+        self.group(group)
+        t = np.atleast_1d(np.asarray(t, np.int64))
+        self._chunks.append((group, None, "C", name, t, t, values))
+
+    # ------------------------------------------------------------------
+    def to_bytes(self) -> bytes:
+        pid = {g: i + 1 for i, g in enumerate(sorted(self._groups, key=lambda g: (self._groups[g], g)))}
+        tid = {}
+        for g, tracks in self._tracks.items():
+            for i, t in enumerate(sorted(tracks, key=lambda t: (tracks[t], t))):
+                tid[g, t] = i + 1
+        lines = []
+
+        def meta(name, p, t, key, value):
+            lines.append(f'{{"name":"{name}","ph":"M","ts":0,"pid":{p},"tid":{t},'
+                         f'"args":{{"{key}":{json.dumps(value)}}}}}')
+
+        for g in sorted(pid, key=pid.get):
+            meta("process_name", pid[g], 0, "name", g)
+            meta("process_sort_index", pid[g], 0, "sort_index", pid[g])
+            for t in sorted((t for (gg, t) in tid if gg == g), key=lambda t: tid[g, t]):
+                meta("thread_name", pid[g], tid[g, t], "name", t)
+                meta("thread_sort_index", pid[g], tid[g, t], "sort_index", tid[g, t])
+        # each track in time order, enclosing slices first (a viewer
+        # reading the file in order nests them as they are meant); the
+        # counters of a process after its tracks
+        by_track: dict[tuple, list[int]] = {}
+        for i, (g, t, *_rest) in enumerate(self._chunks):
+            by_track.setdefault((pid[g], tid[g, t] if t is not None else 1 << 30), []).append(i)
+        for key in sorted(by_track):
+            idx = by_track[key]
+            out, t0s, durs = [], [], []
+            for i in idx:
+                g, t, ph, names, t0, t1, args = self._chunks[i]
+                out += _format(ph, names, t0, t1, args, pid[g], tid[g, t] if t is not None else 0)
+                t0s.append(t0)
+                durs.append(t1 - t0)
+            t0s, durs = np.concatenate(t0s), np.concatenate(durs)
+            order = np.lexsort((np.arange(len(t0s)), -durs, t0s))
+            lines += [out[j] for j in order.tolist()]
+        other = json.dumps({"clock": "virtual time, microseconds", "frames": [self.frames.start, self.frames.stop],
+                            **self.meta}, sort_keys=True, separators=(",", ":"))
+        body = ",\n".join(lines)
+        return (f'{{"displayTimeUnit":"ns","otherData":{other},"traceEvents":[\n{body}\n]}}\n').encode()
+
+    def write(self, path):
+        data = self.to_bytes()
+        atomic_write(Path(path), lambda f: f.write(data))
+
+
+def _us_column(ps: np.ndarray) -> list[str]:
+    """Integer picoseconds as exact decimal microseconds."""
+    q, r = np.divmod(ps, PS_PER_US)
+    return [f"{a}.{b:06d}".rstrip("0").rstrip(".") if b else str(a) for a, b in zip(q.tolist(), r.tolist())]
+
+
+def _column(v, n: int) -> list[str]:
+    """JSON texts of one value or of one value per event."""
+    if isinstance(v, (str, int, float, np.integer, np.floating)):
+        return [json.dumps(v.item() if isinstance(v, np.generic) else v)] * n
+    v = np.asarray(v)
+    if v.dtype.kind in "iub":
+        return [str(x) for x in v.astype(np.int64).tolist()]
+    if v.dtype.kind == "f":
+        return [json.dumps(x) for x in v.tolist()]
+    cache = {}
+    return [cache.setdefault(x, json.dumps(str(x))) for x in v.tolist()]
+
+
+def _format(ph, names, t0, t1, args, pid, tid) -> list[str]:
+    n = len(t0)
+    nm = _column(names, n)
+    ts = _us_column(t0)
+    head = [f'{{"name":{a},"ph":"{ph}","ts":{b}' for a, b in zip(nm, ts)]
+    if ph == "X":
+        head = [f'{h},"dur":{d}' for h, d in zip(head, _us_column(t1 - t0))]
+    tail = f',"pid":{pid},"tid":{tid}' + (',"s":"t"' if ph == "i" else "")
+    if not args:
+        return [f"{h}{tail}}}" for h in head]
+    keys = sorted(args)
+    cols = [_column(args[k], n) for k in keys]
+    pre = [f'"{k}":' for k in keys]
+    body = [",".join(p + c for p, c in zip(pre, vals)) for vals in zip(*cols)]
+    return [f'{h}{tail},"args":{{{b}}}}}' for h, b in zip(head, body)]
+
+
+# ----------------------------------------------------------------------
+# the distributed run's frame (system.run, rank 0)
+
+class RunFrame:
+    """What rank 0 knows of one frame once it is done, in one place: the
+    link messages (rows sorted by node and seq: node, seq, channel, bytes,
+    count, is_rm, wire bytes; their ready times), the MANNA nodes' compute
+    ends, the network model's result, and each VISA's timeline with the
+    message ids of its deliveries."""
+
+    def __init__(self, rows, ready, manna, net, timelines, delivered, names):
+        self.rows = rows
+        self.ready_ps = np.rint(np.asarray(ready, np.float64) * PS_PER_S).astype(np.int64)
+        self.manna = {int(k): to_ps(fin) for k, fin in manna}
+        self.net = net
+        self.timelines = timelines            # channel -> (K, 5) int64
+        self.delivered = delivered            # channel -> row index of each delivery
+        self.names = names
+        self.visa_end = {c: int(tl[-1, 2]) if len(tl) else 0 for c, tl in timelines.items()}
+        self.manna_end = max(self.manna.values(), default=0)
+        self.net_end = int(net.end_ticks) if net is not None else 0
+        self.end = max(self.manna_end, self.net_end, max(self.visa_end.values(), default=0))
+
+    def split(self, fb_stall: dict) -> dict:
+        """The frame's time split by what the VISA that finished last was
+        doing: rendering (visa), stalled on the frame-buffer banks
+        (frame-buffer, the kernel's bank stalls: fb_stall {channel: ps}),
+        or waiting for a batch that was still being computed (manna) or
+        was on its way over the links (link); after it finished, the
+        resource that ended the frame.  Integer picoseconds, summing to the
+        frame's time."""
+        out = dict.fromkeys(SPLIT_KEYS, 0)
+        if not self.timelines:
+            return out
+        c = max(self.visa_end, key=lambda k: (self.visa_end[k], -k))
+        tl = self.timelines[c]
+        wait = tl[:, 0] == TL_WAIT
+        busy = int((tl[~wait, 2] - tl[~wait, 1]).sum())
+        stall = min(int(fb_stall.get(c, 0)), busy)
+        out["visa"] = busy - stall
+        out["frame-buffer"] = stall
+        w = tl[wait]
+        rdy = np.full(len(w), -1, np.int64)
+        has = w[:, 4] >= 0
+        rdy[has] = self.ready_ps[self.delivered[c][w[has, 4]]]
+        cut = np.clip(rdy, w[:, 1], w[:, 2])
+        out["manna"] = int((cut - w[:, 1]).sum())
+        out["link"] = int((w[:, 2] - cut).sum())
+        tail = self.end - self.visa_end[c]
+        out["manna" if self.manna_end >= self.net_end else "link"] += tail
+        return out
+
+    # -- trace events ------------------------------------------------------
+    def trace(self, tr: Trace, f: int, t0: int, links_seen: set, split: dict):
+        """Add this frame, starting at t0 ps of the run, to the trace."""
+        rows = self.rows
+        end = self.end
+        tr.slice(FRAMES, "frames", f"frame {f}", t0, t0 + end,
+                 {"parameter_sets": int(rows[rows[:, 5] == 0, 4].sum()),
+                  **{f"{k}_us": v / PS_PER_US for k, v in split.items()}})
+        self._trace_manna(tr, f, t0)
+        self._trace_links(tr, t0, links_seen)
+        self._trace_visa(tr, f, t0)
+
+    def _trace_manna(self, tr, f, t0):
+        rows = self.rows
+        for k in sorted(self.manna):
+            name = f"manna{k}"
+            sel = np.nonzero(rows[:, 0] == k)[0]       # in send order (seq)
+            sent = self.ready_ps[sel]
+            # the cost model's compute end; a last send may round past it
+            fin = max(self.manna[k], int(sent.max()) if len(sent) else 0)
+            tr.slice(MANNA, name, f"frame {f}", t0, t0 + fin)
+            if len(sel):
+                # the compute up to each send, with all sent at that instant
+                first = np.nonzero(np.diff(sent, prepend=-1))[0]
+                r = rows[sel]
+                rm = r[:, 5] == 1
+                n_rm = np.add.reduceat(rm.astype(np.int64), first)
+                n = np.diff(np.append(first, len(sel)))
+                to = np.bitwise_or.reduceat(np.left_shift(1, r[:, 2]), first)
+                what = np.where(n_rm == n, "RM maps", np.where(n_rm == 0, "parameter sets",
+                                                               "parameter sets, RM maps"))
+                masks = {m: ",".join(self.names[c] for c in range(len(self.names)) if m >> c & 1)
+                         for m in np.unique(to).tolist()}
+                t_end = sent[first]
+                tr.slices(MANNA, name, what, t0 + np.append(0, t_end[:-1]), t0 + t_end,
+                          {"messages": n, "bytes": np.add.reduceat(r[:, 3], first),
+                           "parameter_sets": np.add.reduceat(np.where(rm, 0, r[:, 4]), first),
+                           "rm_entries": np.add.reduceat(np.where(rm, r[:, 4], 0), first),
+                           "to": np.array([masks[m] for m in to.tolist()])})
+                last = int(t_end[-1])
+            else:
+                last = 0
+            if fin > last:
+                tr.slice(MANNA, name, "compute", t0 + last, t0 + fin, {"messages": 0})
+
+    def _trace_links(self, tr, t0, links_seen):
+        net, rows = self.net, self.rows
+        util = {}
+        if net is not None:
+            nbytes = rows[:, 3]
+            psets = np.where(rows[:, 5] == 0, rows[:, 4], 0)
+            for n in net.link_names:
+                s, e, who = net.link_grants(n)
+                if not len(s):
+                    continue
+                links_seen.add(n)
+                util[n] = float((e - s).sum()) / self.end if self.end > 0 else 0.0
+                # busy periods: grants back to back are one period
+                first = np.nonzero(np.append(True, s[1:] != e[:-1]))[0]
+                last = np.append(first[1:], len(s)) - 1
+                tr.slices(LINKS, n, "busy", t0 + s[first], t0 + e[last],
+                          {"bytes": np.add.reduceat(nbytes[who], first), "messages": last - first + 1,
+                           "parameter_sets": np.add.reduceat(psets[who], first)})
+        for n in sorted(links_seen, key=natural_key):
+            tr.counter(LINKS, f"{n} utilisation", t0, {"value": util.get(n, 0.0)})
+
+    def _trace_visa(self, tr, f, t0):
+        rows = self.rows
+        for c in sorted(self.timelines):
+            tl = self.timelines[c]
+            name = f"visa{c} ({self.names[c]})"
+            tr.track(VISA, name, key=(c,))
+            tr.slice(VISA, name, f"frame {f}", t0, t0 + self.visa_end[c])
+            for kind, what in VISA_SLICE.items():
+                x = tl[tl[:, 0] == kind]
+                if not len(x):
+                    continue
+                args = {}
+                if kind != TL_FCM_INIT:
+                    r = rows[self.delivered[c][x[:, 4]]]
+                    args = {"manna_node": r[:, 0], "message": r[:, 1]}
+                if kind == TL_TRIANGLES:
+                    args["parameter_sets"] = x[:, 3]
+                elif kind in (TL_RM_LOAD, TL_FCM_INIT):
+                    args["entries"] = x[:, 3]
+                tr.slices(VISA, name, what, t0 + x[:, 1], t0 + x[:, 2], args)
+
+
+# ----------------------------------------------------------------------
+# the single-process driver's frame (system.driver, mannavisa render)
+
+def trace_render_frame(tr: Trace, f: int, channels):
+    """One frame of `mannavisa render`: channels [(name, (start, render
+    end, frame end) ps of the VISA clock, stats)].  The driver hands each
+    VISA the whole frame's parameter sets at once (no network, no MANNA
+    timing): one triangle slice and the Z-filter init per channel; its RM
+    loads take no modeled time (instants).  Each VISA's clock runs on from
+    frame to frame; the frame ends when the last VISA is done."""
+    for i, (name, (a, b, c), st) in enumerate(channels):
+        track = f"visa{i} ({name})"
+        tr.track(VISA, track, key=(i,))
+        tr.slice(VISA, track, f"frame {f}", a, c)
+        tr.slice(VISA, track, "triangles", a, b, {"parameter_sets": int(st.get("parameter_sets", 0))})
+        tr.slice(VISA, track, "Z-filter init", b, c, {"entries": int(st.get("fcm_init_entries", 0))})
+        if st.get("rm_entries_loaded"):
+            tr.instant(VISA, track, "RM load", a, {"entries": int(st["rm_entries_loaded"])})
+    start = max(a for _, (a, _b, _c), _s in channels)
+    end = max(c for _, (_a, _b, c), _s in channels)
+    tr.slice(FRAMES, "frames", f"frame {f}", start, end,
+             {"parameter_sets": int(sum(st.get("parameter_sets", 0) for *_x, st in channels))})
+
+
+def trace_end(tr: Trace, t: int, links_seen: set):
+    """Counters drop to zero where the traced frames end."""
+    for n in sorted(links_seen, key=natural_key):
+        tr.counter(LINKS, f"{n} utilisation", t, {"value": 0.0})
