@@ -8,19 +8,21 @@ import sys
 import time
 from pathlib import Path
 
-from manna.channels import channel_names
 from network.host.transport import InprocTransport, MPITransport
 
 from .config import dump_config, load_config
 from .errors import INPUT_ERRORS, ConfigError, UserError, describe_error, user_message
-from .launch import (STATUS_ENV, clean_partial, launch, record_done, record_error, record_pid,
-                     set_orphan_cleanup, under_mpi)
+from . import progress
+from .launch import (STATUS_ENV, clean_partial, launch, record_done, record_error,
+                     record_pid, report_progress, set_orphan_cleanup, under_mpi)
 from .output import write_json, write_text
 from .rundir import prepare_out
 from .studies.accuracy import run_study
 from .studies.bandwidth import bandwidth_study, knee, parse_sweep, summary
 from .studies.paper import format_table, paper_rows
+from .report import write_report
 from .system.driver import render_frames, summarize
+from .system.frames import frame_files
 from .system.run import run
 from .system.trace import Trace, parse_frames
 
@@ -60,6 +62,8 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--np", type=int, default=None, help="OS processes (default: channels + 1)")
     r.add_argument("--embedded", action="store_true", help="every role in this process (in-process transport)")
     r.add_argument("--timeout", type=float, default=None, help="end the job after this many seconds")
+    r = sub.add_parser("report", help="DIR/report.html of a finished run: images, charts, topology, bottleneck")
+    r.add_argument("dir", help="the --out directory of a `mannavisa run`")
     study = sub.add_parser("study", help="studies over many runs")
     ssub = study.add_subparsers(dest="study", required=True)
     r = ssub.add_parser("accuracy", help="shading methods: error against phong vs modeled cost; Figure 7")
@@ -119,8 +123,11 @@ def _table(stats: dict, wall: float) -> str:
 def _run_and_write(cfg, args, tp) -> int:
     t0 = time.perf_counter()
     trace = _trace_of(args, cfg) if tp.rank == 0 else None
-    stats, _ = run(cfg, tp, frames=args.frames, out_dir=args.out,
-                   progress=tp.rank == 0 and sys.stderr.isatty(), trace=trace)
+    bar = None
+    if progress.wanted(args.frames):
+        # under the bundled launcher, which draws it; not under an mpiexec of one's own
+        bar = report_progress if os.environ.get(STATUS_ENV) else not under_mpi()
+    stats, _ = run(cfg, tp, frames=args.frames, out_dir=args.out, progress=bar, trace=trace)
     if tp.rank == 0:
         wall = time.perf_counter() - t0
         stats["wall_time_s"] = wall
@@ -157,18 +164,15 @@ def cmd_run(args) -> int:
     if args.trace_frames is not None:
         wargs += ["--trace-frames", args.trace_frames]
     rc = 1
+    bar = progress.FrameProgress(args.frames) if progress.wanted(args.frames) else None
     try:
-        rc = launch(wargs, np_, timeout=args.timeout)
+        rc = launch(wargs, np_, timeout=args.timeout, progress=bar)
     finally:
+        if bar is not None:
+            bar.close()
         if rc != 0:              # failed or interrupted: no temporary file, no half frame
-            clean_partial(args.out, _frame_files(cfg))
+            clean_partial(args.out, frame_files(cfg))
     return rc
-
-
-def _frame_files(cfg) -> list[str]:
-    """The image suffixes one frame of a run writes."""
-    extra = {"stereo": ["anaglyph"], "look-around": ["panorama"]}.get(cfg["system"]["output"], [])
-    return channel_names(cfg) + extra
 
 
 def cmd_run_worker(args) -> int:
@@ -176,7 +180,7 @@ def cmd_run_worker(args) -> int:
     record_pid(tp.rank)
     try:
         cfg = load_config(args.config, args.overrides)
-        set_orphan_cleanup(args.out, _frame_files(cfg))
+        set_orphan_cleanup(args.out, frame_files(cfg))
         if tp.rank == 0:
             Path(args.out).mkdir(parents=True, exist_ok=True)
         rc = _run_and_write(cfg, args, tp)
@@ -190,6 +194,12 @@ def cmd_run_worker(args) -> int:
             print(f"mannavisa: error: {msg}", file=sys.stderr, flush=True)
         tp.abort(1)
         return 1
+
+
+def cmd_report(args) -> int:
+    """mannavisa report DIR: DIR/report.html, self-contained."""
+    print(f"-> {write_report(args.dir)}")
+    return 0
 
 
 def cmd_study_accuracy(args) -> int:
@@ -240,6 +250,7 @@ def cmd_study_paper(args) -> int:
 
 
 def main(argv=None) -> int:
+    progress.announce_compiles()
     ap = build_parser()
     args = ap.parse_args(argv)
     try:
@@ -247,6 +258,8 @@ def main(argv=None) -> int:
             return cmd_render(args)
         if args.cmd == "run":
             return cmd_run(args)
+        if args.cmd == "report":
+            return cmd_report(args)
         if args.cmd == "study" and args.study == "accuracy":
             return cmd_study_accuracy(args)
         if args.cmd == "study" and args.study == "bandwidth":

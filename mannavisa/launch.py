@@ -23,8 +23,11 @@ import threading
 import time
 from pathlib import Path
 
+from tqdm import tqdm
+
 from .errors import UserError
 from .output import abandon_writes
+from .progress import NOTICE, TERMINAL_ENV, terminal
 
 MPI_ENV = ("PMI_RANK", "PMI_SIZE", "PMIX_RANK", "OMPI_COMM_WORLD_SIZE", "SLURM_PROCID", "MPI_LOCALRANKID")
 STATUS_ENV = "MANNAVISA_STATUS_DIR"
@@ -61,10 +64,15 @@ def _alive(pid: int) -> bool:
         return False
 
 
-def launch(worker_args: list[str], np_: int, timeout: float | None = None) -> int:
+def launch(worker_args: list[str], np_: int, timeout: float | None = None, progress=None) -> int:
+    """progress: called as progress(frames done, virtual s, wall s) when
+    rank 0 reports a frame done (it reports when TERMINAL_ENV is set)."""
     status = tempfile.mkdtemp(prefix="mannavisa-")
     env = dict(os.environ)
     env[STATUS_ENV] = status
+    env.pop(TERMINAL_ENV, None)
+    if terminal():
+        env[TERMINAL_ENV] = "1"
     env.setdefault("PYTHONUNBUFFERED", "1")
     # every rank keeps a connection to this socket open: the kernel closes
     # a dead process's connection at once, so the first connection that
@@ -75,7 +83,9 @@ def launch(worker_args: list[str], np_: int, timeout: float | None = None) -> in
     srv.listen(256)
     closed: list[tuple[int, int]] = []        # (rank, pid) in order of loss
     closed_at: dict = {}                      # (rank, pid) -> wall time it closed
-    watch = threading.Thread(target=_watch_sockets, args=(srv, closed, closed_at), daemon=True)
+    done_frames: list = []                    # rank 0's last progress report
+    watch = threading.Thread(target=_watch_sockets, args=(srv, closed, closed_at, done_frames),
+                             daemon=True)
     watch.start()
     # Each rank starts as a small shell: the inner one records its pid under
     # the PMI rank and execs Python (same pid), so a rank killed while Python
@@ -96,6 +106,7 @@ def launch(worker_args: list[str], np_: int, timeout: float | None = None) -> in
                             start_new_session=True)
     signals = {}
     lines = []
+    said = set()                 # lines every rank may print, shown once
 
     def pump(stream, sink):
         for line in stream:
@@ -110,9 +121,15 @@ def launch(worker_args: list[str], np_: int, timeout: float | None = None) -> in
                     or not line.strip() or "MPI_Abort" in line or re.match(r"Abort\(\d+\)", line) \
                     or _SHELL_REPORT.match(line):
                 continue
+            if line.rstrip("\n") == NOTICE:
+                if NOTICE in said:
+                    continue
+                said.add(NOTICE)
             lines.append(line)
-            sink.write(line)
-            sink.flush()
+            # a progress bar on the terminal steps aside for the line
+            with tqdm.external_write_mode(file=sink):
+                sink.write(line)
+                sink.flush()
     # mpiexec reports a dead process on stdout: read both streams
     ths = [threading.Thread(target=pump, args=(proc.stdout, sys.stdout), daemon=True),
            threading.Thread(target=pump, args=(proc.stderr, sys.stderr), daemon=True)]
@@ -125,9 +142,13 @@ def launch(worker_args: list[str], np_: int, timeout: float | None = None) -> in
     # SIGTERM (timeout, systemd, scancel) ends the job like Ctrl-C
     old_term = signal.signal(signal.SIGTERM, _raise_terminated)
     t0 = time.monotonic()
+    shown = None
     try:
         while proc.poll() is None:
             time.sleep(0.1)
+            if progress is not None and done_frames and done_frames[-1] != shown:
+                shown = done_frames[-1]
+                progress(*shown)
             pids = _pids(status)
             spawned.update(_pids(status, "spawn"))
             if lost is None and closed:
@@ -233,7 +254,7 @@ def _watch_launcher(sock):
         os._exit(3)
 
 
-def _watch_sockets(srv, closed, closed_at):
+def _watch_sockets(srv, closed, closed_at, done_frames):
     conns = {}
     srv.setblocking(False)
     while True:
@@ -262,6 +283,11 @@ def _watch_sockets(srv, closed, closed_at):
                         st[1], st[2] = int(parts[1]), int(parts[2])
                     elif parts == [b"done"]:
                         st[3] = True
+                    elif parts[:1] == [b"progress"] and len(parts) == 4:
+                        try:
+                            done_frames[:] = [(int(parts[1]), float(parts[2]), float(parts[3]))]
+                        except ValueError:
+                            pass
                 st[0] = st[0].rsplit(b"\n", 1)[-1]
             else:
                 if st[1] is not None and not st[3]:
@@ -375,6 +401,15 @@ def record_done(rank: int):
                 s.sendall(b"done\n")
             except OSError:
                 pass
+
+
+def report_progress(done: int, virtual_s: float, wall_s: float):
+    """Rank 0 under the launcher: a frame is done (the launcher draws the bar)."""
+    for s in _CTL:
+        try:
+            s.sendall(f"progress {done} {virtual_s!r} {wall_s!r}\n".encode())
+        except OSError:
+            pass
 
 
 def record_error(rank: int, msg: str):

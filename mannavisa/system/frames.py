@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from manna.channels import channels
+from manna.channels import channel_names, channels
 from manna.pipeline import RMCache
 from manna.reflectance import Lighting
 from manna.scene import calibration_camera, load_scene_mesh, model_at
@@ -39,6 +39,13 @@ class RunScene:
 def image_name(f: int, channel: str | None = None) -> str:
     """frame%04d.png, or frame%04d-<channel>.png."""
     return f"frame{f:04d}.png" if channel is None else f"frame{f:04d}-{channel}.png"
+
+
+def frame_files(cfg: dict) -> list[str]:
+    """The image suffixes one frame of a run writes: each channel's, then
+    the composite's (image_name(f, suffix))."""
+    extra = {"stereo": ["anaglyph"], "look-around": ["panorama"]}.get(cfg["system"]["output"], [])
+    return channel_names(cfg) + extra
 
 
 def composite_planes(cfg: dict, names) -> dict:

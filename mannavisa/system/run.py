@@ -24,8 +24,6 @@ from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import numpy as np
-from tqdm import tqdm
-
 from manna.node import MannaNode, split_faces
 from network.errors import WireError
 from network.host.wire import (MAX_ENVELOPE_BYTES, decode_envelope, encode_envelope, pack_array,
@@ -37,6 +35,7 @@ from visa.node import TIMELINE_COLUMNS, TL_FCM_INIT, VisaNode
 
 from ..errors import ConfigError
 from ..output import write_png
+from ..progress import FrameProgress
 from . import protocol as proto
 from .frames import RunScene, composite, composite_planes, image_name
 from .trace import RunFrame, to_ps, trace_end
@@ -575,18 +574,29 @@ class Run:
         }
 
 
-def run(cfg: dict, transport, frames: int = 1, out_dir=None, progress: bool = False, trace=None):
+def run(cfg: dict, transport, frames: int = 1, out_dir=None, progress=None, trace=None):
     """Run `frames` frames; returns (stats, Run) on rank 0, (None, Run) elsewhere.
-    trace: a system.trace.Trace rank 0 fills with the traced frames."""
+    progress: rank 0 calls progress(frames done, virtual s, wall s) after
+    each frame (True: a progress.FrameProgress bar); trace: a
+    system.trace.Trace rank 0 fills with the traced frames."""
+    t0 = time.perf_counter()
     r = Run(cfg, transport)
     r.frames_total = frames
+    bar = None
+    if transport.rank != 0:
+        progress = None
+    elif progress is True:
+        progress = bar = FrameProgress(frames)
     if transport.rank == 0:
         r.trace = trace
-    it = range(frames)
-    if progress and transport.rank == 0:
-        it = tqdm(it, desc="frames", unit="frame", leave=False)
-    for f in it:
-        r.frame(f, out_dir)
+    try:
+        for f in range(frames):
+            r.frame(f, out_dir)
+            if progress:
+                progress(f + 1, float(sum(r.frame_times)), time.perf_counter() - t0)
+    finally:
+        if bar is not None:
+            bar.close()
     r.flush()
     if transport.rank == 0:
         return r.stats(), r

@@ -1,0 +1,312 @@
+"""``mannavisa report DIR``: one self-contained DIR/report.html of a
+finished ``mannavisa run`` (it needs no network to view: the images are
+PNG data URIs, the charts matplotlib PNGs, the topology inline SVG).
+
+It shows the config, the last frame's images (stereo: the eyes side by
+side, and the anaglyph), each frame's virtual time stacked by resource
+(stats.json ``time_by_resource_s``), the utilisation of every resource,
+the topology drawn as crossbars and links, each link coloured by its
+utilisation, and the bottleneck in one sentence naming the key that
+would move it."""
+from __future__ import annotations
+
+import base64
+import html
+import io
+import json
+from pathlib import Path
+
+from network.model.topology import Topology, natural_key, split_link
+
+from .config import load_config
+from .errors import UserError
+from .output import write_text
+from .studies.charts import STYLE
+from .system.frames import frame_files, image_name
+
+# keys of stats.json a run writes (system.run.Run.stats)
+RUN_KEYS = ("frames", "virtual_time_s", "bottleneck", "utilization", "links", "visa", "manna", "per_frame")
+SPLIT = ("manna", "link", "visa", "frame-buffer")
+SPLIT_LABEL = {"manna": "waiting for MANNA", "link": "waiting on the links",
+               "visa": "VISA rendering", "frame-buffer": "VISA frame-buffer stalls"}
+
+
+class RunDir:
+    """A finished run's directory, checked: stats.json, config.toml and
+    every frame's images (UserError naming what is missing)."""
+
+    def __init__(self, path):
+        d = Path(path)
+        if not d.is_dir():
+            raise UserError(f"report {path}: no such directory")
+        self.dir = d
+        sp = d / "stats.json"
+        temps = sorted(p.name for p in d.glob(".*.tmp"))
+        pngs = sorted(p.name for p in d.glob("frame*.png"))
+        if not sp.is_file():
+            if pngs or temps or (d / "config.toml").exists():
+                raise UserError(f"{d}: a half-written run: no stats.json (the run did not finish)")
+            raise UserError(f"{d}: holds no run (no stats.json)")
+        if temps:
+            raise UserError(f"{d}: a half-written run: {temps[0]} (a write in progress or interrupted)")
+        try:
+            stats = json.loads(sp.read_text())
+        except (json.JSONDecodeError, UnicodeDecodeError) as e:
+            raise UserError(f"{sp}: not valid JSON ({getattr(e, 'msg', e)}, line "
+                            f"{getattr(e, 'lineno', '?')})") from None
+        if not isinstance(stats, dict):
+            raise UserError(f"{sp}: not the statistics of a run (a JSON {type(stats).__name__})")
+        missing = [k for k in RUN_KEYS if k not in stats]
+        if missing:
+            if "totals" in stats:
+                raise UserError(f"{sp}: written by `mannavisa render`, which models no network; "
+                                "report reads the directory of a `mannavisa run`")
+            raise UserError(f"{sp}: not the statistics of a run (no {missing[0]!r})")
+        n = stats["frames"]
+        if not (isinstance(n, int) and n >= 1 and isinstance(stats["per_frame"], list)
+                and len(stats["per_frame"]) == n and len(stats["virtual_time_s"]) == n):
+            raise UserError(f"{sp}: frames does not match its per-frame records")
+        cp = d / "config.toml"
+        if not cp.is_file():
+            raise UserError(f"{d}: a half-written run: no config.toml")
+        self.config_text = cp.read_text()
+        self.cfg = load_config(str(cp))
+        for f in range(n):
+            for name in frame_files(self.cfg):
+                if not (d / image_name(f, name)).is_file():
+                    raise UserError(f"{d}: a half-written run: {image_name(f, name)} missing")
+        self.stats = stats
+        self.frames = n
+
+    def image(self, f: int, name: str) -> bytes:
+        return (self.dir / image_name(f, name)).read_bytes()
+
+
+# ----------------------------------------------------------------------
+def bottleneck_sentence(stats: dict, cfg: dict) -> str:
+    """The bottleneck in one sentence, naming the key that would move it."""
+    b = stats["bottleneck"]
+    s, v = cfg["system"], cfg["visa"]
+    if b == "link":
+        top = max(stats["links"], key=lambda l: l["utilization"])
+        return (f"The links limit this run: {top['name']} is busy {top['utilization']:.1%} of the "
+                f"virtual time; more link bandwidth, system.link_bandwidth (now "
+                f"{s['link_bandwidth'] / 1e6:g} MB/s), would move it.")
+    if b == "manna":
+        top = max(stats["manna"], key=lambda m: m["busy"])
+        return (f"The MANNA nodes limit this run: node {top['node']} computes {top['busy']:.1%} of the "
+                f"virtual time; more nodes, system.manna_nodes (now {s['manna_nodes']}), would move it.")
+    top = max(stats["visa"], key=lambda x: x["busy"])
+    if b == "frame-buffer":
+        return (f"The frame buffer limits this run: VISA {top['channel']} stalls on its banks for "
+                f"{top['fb_stall']:.1%} of the virtual time; deeper bank controllers, visa.bank_fifo "
+                f"(now {v['bank_fifo']}), would move it.")
+    return (f"The VISA renderers limit this run: VISA {top['channel']} is busy {top['busy']:.1%} of the "
+            f"virtual time; a faster pipeline clock, visa.t_pixel (now {v['t_pixel'] * 1e9:g} ns), "
+            f"would move it.")
+
+
+def _png_uri(data: bytes) -> str:
+    return "data:image/png;base64," + base64.b64encode(data).decode()
+
+
+def _figure_uri(fig) -> str:
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=100, bbox_inches="tight", metadata={"Software": None})
+    return _png_uri(buf.getvalue())
+
+
+def _frame_chart(stats: dict) -> str | None:
+    """Each frame's virtual time, stacked by resource."""
+    pf = stats["per_frame"]
+    if not all("time_by_resource_s" in r for r in pf):
+        return None
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    fig, ax = plt.subplots(figsize=(8, 3.2))
+    x = [r["frame"] for r in pf]
+    bottom = [0.0] * len(pf)
+    for k in SPLIT:
+        h = [r["time_by_resource_s"].get(k, 0.0) * 1e3 for r in pf]
+        ax.bar(x, h, bottom=bottom, color=STYLE[k][1], label=SPLIT_LABEL[k], width=0.8)
+        bottom = [a + b for a, b in zip(bottom, h)]
+    ax.set_xlabel("frame")
+    ax.set_ylabel("virtual time (ms)")
+    ax.legend(fontsize=8, loc="upper left", bbox_to_anchor=(1.01, 1.0))
+    if len(x) <= 20:
+        ax.set_xticks(x)
+    uri = _figure_uri(fig)
+    plt.close(fig)
+    return uri
+
+
+def _utilisation_chart(stats: dict) -> str:
+    """Busy fraction of every resource: MANNA nodes, links with traffic, VISA."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    groups = [("MANNA nodes", [(f"manna{m['node']}", m["busy"]) for m in stats["manna"]], STYLE["manna"][1]),
+              ("links carrying traffic", [(l["name"], l["utilization"]) for l in stats["links"] if l["bytes"]],
+               STYLE["link"][1]),
+              ("VISA", [(f"visa {v['channel']}", v["busy"]) for v in stats["visa"]], STYLE["visa"][1])]
+    fig, axes = plt.subplots(1, 3, figsize=(11, max(2.5, 0.16 * max(len(g[1]) for g in groups) + 1)))
+    for ax, (title, items, col) in zip(axes, groups):
+        names = [n for n, _ in items]
+        ax.barh(range(len(items)), [u * 100 for _, u in items], color=col)
+        ax.set_yticks(range(len(items)), names, fontsize=7 if len(items) < 40 else 4)
+        ax.invert_yaxis()
+        ax.set_xlim(0, 100)
+        ax.set_xlabel("busy (% of virtual time)")
+        ax.set_title(title, fontsize=10)
+    if stats["visa"]:
+        ax = axes[2]
+        ax.barh(range(len(stats["visa"])), [v["fb_stall"] * 100 for v in stats["visa"]],
+                color=STYLE["frame-buffer"][1], label="of which frame-buffer stalls")
+        ax.legend(fontsize=7, loc="lower right")
+    fig.tight_layout()
+    uri = _figure_uri(fig)
+    plt.close(fig)
+    return uri
+
+
+def _colour(u: float) -> str:
+    """Utilisation 0..1 -> green (idle) to red (saturated), through yellow."""
+    u = min(max(u, 0.0), 1.0)
+    r = int(round(255 * min(1.0, 2 * u)))
+    g = int(round(200 * min(1.0, 2 * (1 - u))))
+    return f"#{r:02x}{g:02x}30"
+
+
+def topology_svg(stats: dict, cfg: dict) -> str:
+    """The crossbars and links, each directed link coloured by its
+    utilisation (two strokes per cable, one per direction)."""
+    n_nodes, n_chan = len(stats["manna"]), len(stats["visa"])
+    topo = Topology.build(cfg["system"]["topology"], n_nodes, n_chan)
+    util = {l["name"]: l["utilization"] for l in stats["links"]}
+    near = {sw for n in topo.nodes for sw in topo.neighbours(n)}
+    cols = [topo.nodes, sorted((s for s in topo.switches if s in near), key=natural_key),
+            sorted((s for s in topo.switches if s not in near), key=natural_key), topo.visas]
+    cols = [c for c in cols if c]
+    gap = 16 if max(len(c) for c in cols) > 40 else 28
+    h = max(len(c) for c in cols) * gap + 40
+    xs = [60 + i * 220 for i in range(len(cols))]
+    pos = {}
+    for x, col in zip(xs, cols):
+        step = (h - 40) / len(col)
+        for j, v in enumerate(col):
+            pos[v] = (x, 20 + step * (j + 0.5))
+    w = xs[-1] + 100
+    out = [f'<svg xmlns="http://www.w3.org/2000/svg" width="{w}" height="{h}" viewBox="0 0 {w} {h}" '
+           f'font-family="sans-serif" font-size="10">']
+    done = set()
+    for name in topo.links():
+        a, b = split_link(name)
+        if (b, a) in done:
+            continue
+        done.add((a, b))
+        (x1, y1), (x2, y2) = pos[a], pos[b]
+        for sgn, (p, q) in ((-1.5, (a, b)), (1.5, (b, a))):
+            ln = f"{p}->{q}"
+            u = util.get(ln, 0.0)
+            out.append(f'<line x1="{x1:.1f}" y1="{y1 + sgn:.1f}" x2="{x2:.1f}" y2="{y2 + sgn:.1f}" '
+                       f'stroke="{_colour(u)}" stroke-width="2.5"><title>{html.escape(ln)}: '
+                       f'{u:.1%} busy</title></line>')
+    for v, (x, y) in pos.items():
+        if topo.is_switch(v):
+            out.append(f'<rect x="{x - 28}" y="{y - 9}" width="56" height="18" rx="3" fill="#dde4ee" '
+                       f'stroke="#345"/><text x="{x}" y="{y + 3.5}" text-anchor="middle">{v}</text>')
+        else:
+            left = v in topo.nodes
+            out.append(f'<circle cx="{x}" cy="{y}" r="5" fill="{"#f3b562" if left else "#6fbf73"}" '
+                       f'stroke="#333"/><text x="{x + (-9 if left else 9)}" y="{y + 3.5}" '
+                       f'text-anchor="{"end" if left else "start"}">{v}</text>')
+    out.append("</svg>")
+    return "\n".join(out)
+
+
+def _legend_svg() -> str:
+    stops = "".join(f'<rect x="{i * 12}" y="0" width="12" height="10" fill="{_colour(i / 10)}"/>'
+                    for i in range(11))
+    return (f'<svg xmlns="http://www.w3.org/2000/svg" width="200" height="24" font-family="sans-serif" '
+            f'font-size="9">{stops}<text x="0" y="21">0 %</text><text x="132" y="21" '
+            f'text-anchor="end">100 % busy</text></svg>')
+
+
+def _images(rd: RunDir) -> str:
+    f = rd.frames - 1
+    names = frame_files(rd.cfg)
+    chans, comps = names[:len(rd.stats["visa"])], names[len(rd.stats["visa"]):]
+
+    def img(name, alt):
+        return (f'<figure><img alt="{html.escape(alt)}" src="{_png_uri(rd.image(f, name))}">'
+                f'<figcaption>{html.escape(alt)}</figcaption></figure>')
+    row = "".join(img(n, f"{n}, frame {f}") for n in chans)
+    comp = "".join(img(n, f"{n}, frame {f}") for n in comps)
+    return f'<div class="row">{row}</div>' + (f'<div class="row">{comp}</div>' if comp else "")
+
+
+def _table(rows) -> str:
+    return "<table>" + "".join("<tr>" + "".join(f"<td>{html.escape(str(c))}</td>" for c in r) + "</tr>"
+                               for r in rows) + "</table>"
+
+
+def build_html(rd: RunDir) -> str:
+    st, cfg = rd.stats, rd.cfg
+    vt = sum(st["virtual_time_s"])
+    summary = [("frames", st["frames"]), ("virtual time", f"{vt * 1e3:.3f} ms"),
+               ("polygons/s", f"{st.get('polygons_per_s', 0) / 1e3:.1f} K"),
+               ("parameter sets", st.get("parameter_sets", "")),
+               ("bottleneck", st["bottleneck"]),
+               ("utilisation", "  ".join(f"{k} {v:.1%}" for k, v in st["utilization"].items()))]
+    if "processes" in st:
+        summary.append(("processes", st["processes"]))
+    chart = _frame_chart(st)
+    frame_part = (f'<img alt="virtual time per frame, by resource" src="{chart}">'
+                  '<p class="note">The time of each frame split by what the VISA that finished last was '
+                  'doing: rendering, stalled on the frame-buffer banks, or waiting for a batch still being '
+                  'computed by MANNA or still on the links.</p>'
+                  if chart else '<p class="note">This run\'s stats.json has no time_by_resource_s.</p>')
+    res_rows = ([("MANNA node", f"manna{m['node']}", f"{m['busy']:.1%}") for m in st["manna"]]
+                + [("link", l["name"], f"{l['utilization']:.1%}") for l in st["links"]]
+                + [("VISA", v["channel"], f"{v['busy']:.1%} (frame-buffer stalls {v['fb_stall']:.1%})")
+                   for v in st["visa"]])
+    title = f"mannavisa run: {rd.dir.name}"
+    return f"""<!DOCTYPE html>
+<html lang="en"><head><meta charset="utf-8"><title>{html.escape(title)}</title>
+<style>
+body {{ font-family: sans-serif; margin: 1.5em; color: #222; max-width: 1400px; }}
+h2 {{ border-bottom: 1px solid #ccc; margin-top: 1.6em; }}
+.bottleneck {{ font-size: 1.15em; background: #fff4e0; padding: 0.6em; border-left: 4px solid #e90; }}
+.row {{ display: flex; gap: 8px; flex-wrap: wrap; }}
+figure {{ margin: 0; }} figure img {{ max-width: 640px; width: 100%; display: block; }}
+table {{ border-collapse: collapse; font-size: 0.9em; }} td {{ padding: 1px 10px 1px 0; }}
+pre {{ background: #f6f6f6; padding: 0.6em; font-size: 0.85em; }}
+.note {{ font-size: 0.85em; color: #555; }}
+</style></head><body>
+<h1>{html.escape(title)}</h1>
+<p class="bottleneck" id="bottleneck">{html.escape(bottleneck_sentence(st, cfg))}</p>
+{_table(summary)}
+<h2>Images (frame {rd.frames - 1})</h2>
+{_images(rd)}
+<h2>Virtual time per frame, by resource</h2>
+{frame_part}
+<h2>Utilisation of every resource</h2>
+<img alt="utilisation of every resource" src="{_utilisation_chart(st)}">
+<details><summary>every resource as a table</summary>{_table(res_rows)}</details>
+<h2>Topology</h2>
+<p class="note">MANNA nodes (left), crossbars, VISA renderers (right); each cable is two directed links,
+coloured by the share of the virtual time it was busy (hover for the figure).</p>
+{_legend_svg()}
+<div>{topology_svg(st, cfg)}</div>
+<h2>Config</h2>
+<pre>{html.escape(rd.config_text)}</pre>
+</body></html>
+"""
+
+
+def write_report(path) -> Path:
+    rd = RunDir(path)
+    out = rd.dir / "report.html"
+    write_text(out, build_html(rd))
+    return out
