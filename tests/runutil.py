@@ -353,3 +353,38 @@ if __name__ == "__main__":
     if len(sys.argv) > 1 and sys.argv[1] == "comms":
         sys.exit(_comms_main(sys.argv[2:]))
     sys.exit(f"usage: {sys.argv[0]} comms OUTDIR FRAMES CONFIG [section.key=value ...]")
+
+
+def run_pty(args, timeout: float = 180.0, env: dict | None = None, cols: int = 120) -> tuple[int, str]:
+    """Run `mannavisa ARGS` with stdin, stdout and stderr on a pseudo
+    terminal of `cols` columns; returns (exit status, everything it wrote)."""
+    import fcntl
+    import pty
+    import select
+    import termios
+    master, slave = pty.openpty()
+    fcntl.ioctl(slave, termios.TIOCSWINSZ, struct.pack("HHHH", 40, cols, 0, 0))
+    proc = subprocess.Popen(cli(*args), stdin=slave, stdout=slave, stderr=slave, close_fds=True,
+                            env=loopback_env() if env is None else env)
+    os.close(slave)
+    out = b""
+    deadline = time.monotonic() + timeout
+    try:
+        while time.monotonic() < deadline:
+            r, _, _ = select.select([master], [], [], 0.2)
+            if r:
+                try:
+                    data = os.read(master, 1 << 16)
+                except OSError:          # EIO: every writer has closed the terminal
+                    break
+                if not data:
+                    break
+                out += data
+            elif proc.poll() is not None:
+                break
+        else:
+            proc.kill()
+            raise TimeoutError(f"{args} still running after {timeout} s")
+        return proc.wait(timeout=30), out.decode(errors="replace")
+    finally:
+        os.close(master)
