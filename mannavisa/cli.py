@@ -16,11 +16,11 @@ from . import progress
 from .launch import (STATUS_ENV, clean_partial, launch, record_done, record_error,
                      record_pid, report_progress, set_orphan_cleanup, under_mpi)
 from .output import write_json, write_text
+from .report import write_report
 from .rundir import prepare_out
 from .studies.accuracy import run_study
 from .studies.bandwidth import bandwidth_study, knee, parse_sweep, summary
 from .studies.paper import format_table, paper_rows
-from .report import write_report
 from .system.driver import render_frames, summarize
 from .system.frames import frame_files
 from .system.run import run

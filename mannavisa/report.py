@@ -23,10 +23,11 @@ from .errors import UserError
 from .output import write_text
 from .studies.charts import STYLE
 from .system.frames import frame_files, image_name
+from .system.trace import SPLIT_KEYS
 
 # keys of stats.json a run writes (system.run.Run.stats)
 RUN_KEYS = ("frames", "virtual_time_s", "bottleneck", "utilization", "links", "visa", "manna", "per_frame")
-SPLIT = ("manna", "link", "visa", "frame-buffer")
+
 SPLIT_LABEL = {"manna": "waiting for MANNA", "link": "waiting on the links",
                "visa": "VISA rendering", "frame-buffer": "VISA frame-buffer stalls"}
 
@@ -127,7 +128,7 @@ def _frame_chart(stats: dict) -> str | None:
     fig, ax = plt.subplots(figsize=(8, 3.2))
     x = [r["frame"] for r in pf]
     bottom = [0.0] * len(pf)
-    for k in SPLIT:
+    for k in SPLIT_KEYS:
         h = [r["time_by_resource_s"].get(k, 0.0) * 1e3 for r in pf]
         ax.bar(x, h, bottom=bottom, color=STYLE[k][1], label=SPLIT_LABEL[k], width=0.8)
         bottom = [a + b for a, b in zip(bottom, h)]

@@ -24,6 +24,7 @@ from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import numpy as np
+
 from manna.node import MannaNode, split_faces
 from network.errors import WireError
 from network.host.wire import (MAX_ENVELOPE_BYTES, decode_envelope, encode_envelope, pack_array,
@@ -470,7 +471,7 @@ class Run:
             body = decode_envelope(data, "result", f"rank {r}").body
             _check_result(r, body, len(self.chans), h * w)
             for c in body["channels"]:
-                tl = unpack_array(c.get("timeline"), f"rank {r}")
+                tl = unpack_array(c["timeline"], f"rank {r}")
                 _check_timeline(r, tl, len(delivered[c["channel"]]))
                 timelines[c["channel"]] = tl
                 chst[c["channel"]] = c["stats"]
