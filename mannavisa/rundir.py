@@ -7,7 +7,7 @@ from pathlib import Path
 
 from .errors import UserError
 
-MARK = (".png", ".json", ".csv", ".toml")
+MARK = (".png", ".json", ".csv", ".toml", ".html")     # .html: report.html of an earlier run
 
 
 def prepare_out(path, force: bool = False) -> Path:

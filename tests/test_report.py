@@ -16,7 +16,9 @@ import runutil as U
 from chromium import find_chromium, inspect_page
 from mannavisa import cli
 from mannavisa.config import load_config
+from mannavisa.errors import UserError
 from mannavisa.report import bottleneck_sentence, topology_svg
+from mannavisa.rundir import prepare_out
 from network.model.topology import Topology
 
 PNG = b"\x89PNG\r\n\x1a\n"
@@ -152,3 +154,14 @@ def test_report_on_a_render_directory(tmp_path, capsys):
     rc = cli.main(["report", str(out)])
     err = capsys.readouterr().err
     assert rc == 2 and err.count("\n") == 1 and "mannavisa render" in err, err
+
+
+def test_force_clears_an_earlier_report(tmp_path, capsys):
+    """A report belongs to its run: --force on the directory removes it."""
+    d = tmp_path / "d"
+    d.mkdir()
+    (d / "report.html").write_text("<html></html>")
+    with pytest.raises(UserError):
+        prepare_out(d)
+    prepare_out(d, force=True)
+    assert not (d / "report.html").exists()
