@@ -105,14 +105,12 @@ class FrameDriver:
         return ChannelFrame(c.name, img, st, out, cov, (t_start, t_render, vr.t))
 
 
-def render_frames(cfg: dict, frames: int = 1, out_dir=None, progress=False, trace=None):
-    """Render `frames` frames of every channel; returns (images, stats, mesh).
-    trace: a system.trace.Trace to fill with the traced frames.
-
-    images: {channel: last image}; stats: per-frame list of per-channel dicts.
-    Files (when out_dir): frame%04d.png for one channel, else
-    frame%04d-<channel>.png.
-    """
+def render(cfg: dict, frames: int = 1, out_dir=None, progress=False, trace=None):
+    """Render `frames` frames of every channel; returns (driver, images,
+    stats): images {channel: last image}, stats one {channel: stats} per
+    frame.  Files (when out_dir): frame%04d.png for one channel, else
+    frame%04d-<channel>.png.  trace: a system.trace.Trace to fill with the
+    traced frames."""
     drv = FrameDriver(cfg)
     per_frame = []
     images = {}
@@ -131,14 +129,10 @@ def render_frames(cfg: dict, frames: int = 1, out_dir=None, progress=False, trac
         if trace is not None and trace.traced(f):
             trace_render_frame(trace, f, [(cf.name, cf.clock_ps, cf.stats) for cf in cfs])
         per_frame.append(fst)
+    return drv, images, per_frame
+
+
+def render_frames(cfg: dict, frames: int = 1, out_dir=None, progress=False):
+    """render(), as (images, stats, mesh)."""
+    drv, images, per_frame = render(cfg, frames, out_dir, progress)
     return images, per_frame, drv.mesh
-
-
-def summarize(per_frame: list[dict]) -> dict:
-    tot = {}
-    for fst in per_frame:
-        for st in fst.values():
-            for k, v in st.items():
-                if isinstance(v, (int, float)):
-                    tot[k] = tot.get(k, 0) + v
-    return tot
