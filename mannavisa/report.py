@@ -22,8 +22,8 @@ from .config import load_config
 from .errors import UserError
 from .output import write_text
 from .studies.charts import STYLE
+from .stats import RUN, SPLIT_KEYS
 from .system.frames import frame_files, image_name
-from .system.trace import SPLIT_KEYS
 
 # keys of stats.json a run writes (system.run.Run.stats)
 RUN_KEYS = ("frames", "virtual_time_s", "bottleneck", "utilization", "links", "visa", "manna", "per_frame")

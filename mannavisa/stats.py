@@ -19,6 +19,10 @@ SCHEMA_VERSION = 1
 
 RENDER, RUN = "render", "run"
 
+#: the parts of a frame's time, per_frame[].time_by_resource_s (named as
+#: the bottlenecks): what the VISA that finished the frame last was doing
+SPLIT_KEYS = ("manna", "link", "visa", "frame-buffer")
+
 #: key -> (type, meaning); "render:" / "run:" say where the two differ
 TOP_KEYS: dict[str, tuple[str, str]] = {
     "schema": ("integer", f"layout version of this file ({SCHEMA_VERSION})"),
@@ -57,7 +61,8 @@ TOP_KEYS: dict[str, tuple[str, str]] = {
                                               "(run; render computes them inside frames: null)"),
     "rm_entries_computed": ("integer", "reflectance-map entries computed during the frames"),
     "per_frame": ("array of tables", "per frame: `frame`, `virtual_time_s`, `parameter_sets`, `rm_entries`, "
-                                     "`channels` (per channel name, the keys below)"),
+                                     "`time_by_resource_s`, `channels` (per channel name, the keys below)"),
+    # per_frame[].time_by_resource_s is documented in TIME_BY_RESOURCE
     "totals": ("table", "sum over frames and channels of every number in `per_frame[].channels`"),
     "wall_time_s": ("float", "wall-clock time of the command's frames, s"),
     "processes": ("integer", "OS processes of the run (render: 1)"),
@@ -72,6 +77,17 @@ PROVENANCE_KEYS: dict[str, tuple[str, str]] = {
     "config": ("table", "the resolved config: every key, the framed camera included (config.toml holds "
                         "the same as TOML)"),
 }
+
+#: per_frame[].time_by_resource_s: key -> meaning (they sum to the frame's virtual_time_s)
+TIME_BY_RESOURCE: dict[str, str] = {
+    "manna": "the VISA that finished last waited for a batch MANNA was still computing, and the time "
+             "after it finished while a MANNA node still computed (render: 0)",
+    "link": "it waited for a batch on its way over the links, and the time after it finished while a "
+            "link was still busy (render: 0)",
+    "visa": "it rendered, loaded RM maps or initialised the FCM (its busy time less the bank stalls)",
+    "frame-buffer": "it stalled on the frame-buffer banks",
+}
+assert tuple(TIME_BY_RESOURCE) == SPLIT_KEYS
 
 #: per_frame[].channels.NAME: key -> (commands, meaning)
 CHANNEL_KEYS: dict[str, tuple[str, str]] = {
@@ -158,6 +174,8 @@ def render_stats(cfg: dict, names: list[str], per_channel_frames: list[dict], me
     stall = {n: 0.0 for n in names}
     for f, fst in enumerate(per_channel_frames):
         t = max((st["visa_time_s"] for st in fst.values()), default=0.0)
+        last = max(fst.values(), key=lambda st: st["visa_time_s"], default={})
+        fb = min(last.get("fb_stall_s", 0.0), t)
         times.append(t)
         for n, st in fst.items():
             busy[n] += st["visa_time_s"]
@@ -165,6 +183,8 @@ def render_stats(cfg: dict, names: list[str], per_channel_frames: list[dict], me
         per_frame.append({"frame": f, "virtual_time_s": t,
                           "parameter_sets": int(sum(st["parameter_sets"] for st in fst.values())),
                           "rm_entries": int(sum(st["rm_entries_computed"] for st in fst.values())),
+                          "time_by_resource_s": {"manna": 0.0, "link": 0.0, "visa": t - fb,
+                                                 "frame-buffer": fb},
                           "channels": fst})
     total = float(sum(times))
     psets = int(sum(fr["parameter_sets"] for fr in per_frame))

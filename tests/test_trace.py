@@ -58,8 +58,12 @@ def check_format(data: bytes) -> dict:
             assert e["args"] and all(isinstance(v, (int, Decimal)) for v in e["args"].values()), e
         elif e["ph"] == "i":
             assert e.get("s") in ("g", "p", "t"), e
+    for e in d["traceEvents"]:
+        if e["ph"] != "M":
+            assert e["pid"] in procs, f"process of {e} is not named"
+        if e["ph"] in "Xi":
+            assert (e["pid"], e["tid"]) in threads, f"track of {e} is not named"
     for key, es in slices.items():
-        assert key in threads and key[0] in procs, f"track {key} is not named"
         stack = []
         for e in sorted(es, key=lambda e: (e["ts"], -e["dur"])):
             a, b = e["ts"], e["ts"] + e["dur"]
@@ -221,10 +225,13 @@ def test_render_trace(tmp_path):
     for c, name in enumerate(("left", "right")):
         sl = track(t, "VISA", f"visa{c} ({name})")
         tri = [e for e in sl if e["name"] == "triangles"]
-        assert [e["args"]["parameter_sets"] for e in tri] == [pf[name]["parameter_sets"]
+        assert [e["args"]["parameter_sets"] for e in tri] == [pf["channels"][name]["parameter_sets"]
                                                                 for pf in st["per_frame"]]
-        last = max(ps(e["ts"] + e["dur"]) for e in sl)
-        assert last == round(st["per_frame"][-1][name]["visa_time_s"] / PS)
+        # each frame's slice is the VISA's time for it; its clock runs on
+        frames = [e for e in sl if e["name"].startswith("frame ")]
+        assert [ps(e["dur"]) for e in frames] == [round(pf["channels"][name]["visa_time_s"] / PS)
+                                                  for pf in st["per_frame"]]
+        assert ps(frames[1]["ts"]) == ps(frames[0]["ts"] + frames[0]["dur"])
     assert len(track(t, "frames", "frames")) == 2
 
 

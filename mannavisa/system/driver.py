@@ -99,7 +99,7 @@ class FrameDriver:
                    if k not in st and isinstance(v, (int, float)) and not isinstance(v, bool)})
         st.update(vst)
         st["rm_entries_computed"] = computed
-        st["visa_time_s"] = vr.t * PS
+        st["visa_time_s"] = (vr.t - t_start) * PS      # the clock runs on from frame to frame
         img = vr.image().copy()
         st["wall_s"] = time.perf_counter() - t0
         return ChannelFrame(c.name, img, st, out, cov, (t_start, t_render, vr.t))

@@ -34,6 +34,7 @@ from visa.node import TL_FCM_INIT, TL_RM_LOAD, TL_TRIANGLES, TL_WAIT
 
 from ..errors import UserError
 from ..output import atomic_write
+from ..stats import SPLIT_KEYS
 
 PS_PER_S = 10 ** 12
 PS_PER_US = 10 ** 6
@@ -46,9 +47,6 @@ GROUP_ORDER = {FRAMES: 10, MANNA: 20, LINKS: 30, VISA: 40}
 VISA_SLICE = {TL_TRIANGLES: "triangles", TL_WAIT: "wait for data", TL_RM_LOAD: "RM load",
               TL_FCM_INIT: "Z-filter init"}
 
-#: the parts of a frame's time (stats.json time_by_resource_s), the
-#: bottleneck names of the run statistics
-SPLIT_KEYS = ("manna", "link", "visa", "frame-buffer")
 
 
 def to_ps(seconds: float) -> int:
