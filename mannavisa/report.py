@@ -22,10 +22,10 @@ from .config import load_config
 from .errors import UserError
 from .output import write_text
 from .studies.charts import STYLE
-from .stats import RUN, SPLIT_KEYS
+from .stats import RENDER, SPLIT_KEYS
 from .system.frames import frame_files, image_name
 
-# keys of stats.json a run writes (system.run.Run.stats)
+# keys of stats.json the report reads (stats.TOP_KEYS)
 RUN_KEYS = ("frames", "virtual_time_s", "bottleneck", "utilization", "links", "visa", "manna", "per_frame")
 
 SPLIT_LABEL = {"manna": "waiting for MANNA", "link": "waiting on the links",
@@ -57,11 +57,11 @@ class RunDir:
                             f"{getattr(e, 'lineno', '?')})") from None
         if not isinstance(stats, dict):
             raise UserError(f"{sp}: not the statistics of a run (a JSON {type(stats).__name__})")
+        if stats.get("command") == RENDER or ("command" not in stats and "totals" in stats):
+            raise UserError(f"{sp}: written by `mannavisa render`, which models no MANNA or network; "
+                            "report reads the directory of a `mannavisa run`")
         missing = [k for k in RUN_KEYS if k not in stats]
         if missing:
-            if "totals" in stats:
-                raise UserError(f"{sp}: written by `mannavisa render`, which models no network; "
-                                "report reads the directory of a `mannavisa run`")
             raise UserError(f"{sp}: not the statistics of a run (no {missing[0]!r})")
         n = stats["frames"]
         if not (isinstance(n, int) and n >= 1 and isinstance(stats["per_frame"], list)
@@ -260,8 +260,17 @@ def build_html(rd: RunDir) -> str:
                ("parameter sets", st.get("parameter_sets", "")),
                ("bottleneck", st["bottleneck"]),
                ("utilisation", "  ".join(f"{k} {v:.1%}" for k, v in st["utilization"].items()))]
+    if "frames_per_s" in st:
+        summary.insert(2, ("frames/s", f"{st['frames_per_s']:.1f}  (virtual)"))
     if "processes" in st:
         summary.append(("processes", st["processes"]))
+    pv = st.get("provenance")
+    if isinstance(pv, dict):        # schema 1 (stats.PROVENANCE_KEYS)
+        commit = pv.get("commit")
+        summary += [("mannavisa", pv.get("mannavisa", "")
+                     + (f" (commit {commit[:12]}{', modified' if pv.get('modified') else ''})" if commit else "")),
+                    ("config file", pv.get("config_file") or "(none: every key at its default)"),
+                    ("overrides", " ".join(f"--set {o}" for o in pv.get("overrides", [])) or "(none)")]
     chart = _frame_chart(st)
     frame_part = (f'<img alt="virtual time per frame, by resource" src="{chart}">'
                   '<p class="note">The time of each frame split by what the VISA that finished last was '

@@ -17,7 +17,11 @@ import time
 FLAGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
          "--disable-background-networking", "--disable-component-update", "--disable-sync",
          "--disable-dev-shm-usage"]
-INSTALL_TIMEOUT_S = 1200
+INSTALL_TIMEOUT_S = 900       # apt-get update and install together
+#: as .ci/run: headless Chromium needs none of the recommended GL, printing
+#: and notification packages; wait for a dpkg lock another apt holds
+APT_INSTALL = ["apt-get", "install", "-y", "-q", "--no-install-recommends", "-o", "DPkg::Lock::Timeout=300",
+               "chromium"]
 
 
 def find_chromium() -> tuple[str | None, str]:
@@ -29,11 +33,14 @@ def find_chromium() -> tuple[str | None, str]:
     if os.geteuid() != 0 or not shutil.which("apt-get"):
         return None, "chromium is not installed, and installing it needs root and apt-get"
     env = dict(os.environ, DEBIAN_FRONTEND="noninteractive")
+    deadline = time.monotonic() + INSTALL_TIMEOUT_S
     try:
-        for cmd in (["apt-get", "update"], ["apt-get", "install", "-y", "chromium"]):
-            r = subprocess.run(cmd, capture_output=True, text=True, env=env, timeout=INSTALL_TIMEOUT_S)
+        for cmd in (["apt-get", "update", "-q"], APT_INSTALL):
+            r = subprocess.run(cmd, capture_output=True, text=True, env=env,
+                               timeout=max(1.0, deadline - time.monotonic()))
             if r.returncode:
-                return None, f"{' '.join(cmd)} failed: {(r.stderr or r.stdout).strip().splitlines()[-1:]}"
+                last = (r.stderr or r.stdout).strip().splitlines()[-1:] or ["no output"]
+                return None, f"{' '.join(cmd[:2])} failed: {last[0]}"
     except (OSError, subprocess.TimeoutExpired) as e:
         return None, f"installing chromium failed: {e}"
     p = shutil.which("chromium")

@@ -38,7 +38,7 @@ def test_progress_bar_on_a_terminal(tmp_path, how):
     assert f"{bars[-1][2]:.3f}" == f"{sum(st['virtual_time_s']) * 1e3:.3f}"
     done = [b[0] for b in bars]
     assert done == sorted(done) and set(done) <= set(range(LONG + 1))
-    assert "frames         5" in text                  # the table follows the bar
+    assert re.search(r"(^|\r) +frames +5\r?$", text, re.M), text     # the table follows the bar
 
 
 @pytest.mark.parametrize("how", ["embedded", pytest.param(2, marks=[pytest.mark.mpi, needs_mpiexec])])
@@ -52,7 +52,7 @@ def test_no_bar_when_not_a_terminal(tmp_path, how):
 def test_no_bar_for_a_few_frames(tmp_path):
     rc, text = U.run_pty(["run", U.config("mono"), "--out", str(tmp_path / "o"), "--frames",
                           str(progress.FEW_FRAMES), "--embedded", *U.sets(*U.SMALL)])
-    assert rc == 0 and not _bars(text) and "frames         3" in text, text
+    assert rc == 0 and not _bars(text) and re.search(r"(^|\r) +frames +3\r?$", text, re.M), text
 
 
 class _Tty(io.StringIO):
