@@ -116,3 +116,5 @@ def test_compile_notice_on_a_fresh_cache(tmp_path):
     rc, text = U.run_pty(["run", U.config("mono"), "--out", str(tmp_path / "n"), "--np", "2",
                           *U.sets(*U.SMALL)], env=env, timeout=900)
     assert rc == 0 and text.count(progress.NOTICE) == 1, text
+    # the parameter-set unpack: one signature for the wire's read-only bytes and writable arrays
+    assert len(list((tmp_path / "numba-cache-2").rglob("paramset.unpack_records-*.nbc"))) == 1

@@ -234,6 +234,10 @@ def _unpack_cols(buf, dt, cols, check, rows=None):
     u8 = np.ascontiguousarray(raw)
     if u8.size % 8:            # the views by width need a multiple of 8 bytes
         u8 = np.concatenate([u8, np.zeros(8 - u8.size % 8, np.uint8)])
+    # read-only views whatever the buffer (a wire message's bytes are
+    # read-only, a renderer's array is not): numba compiles one signature
+    u8 = u8.view()
+    u8.flags.writeable = False
     bad = unpack_records(u8, u8.view(np.uint16), u8.view(np.int16), u8.view(np.uint32), u8.view(np.int32),
                          u8.view(np.int64), n, dt.itemsize, cols, bool(check and "rtype" in dt.names), out,
                          _ALL if rows is None else rows)
