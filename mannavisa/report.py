@@ -88,6 +88,9 @@ def bottleneck_sentence(stats: dict, cfg: dict) -> str:
     """The bottleneck in one sentence, naming the key that would move it."""
     b = stats["bottleneck"]
     s, v = cfg["system"], cfg["visa"]
+    if b == "none":
+        return ("Nothing limits this run: no parameter set was rendered (the scene is outside the view "
+                "or culled); camera.fit = \"auto\" frames the scene.")
     if b == "link":
         top = max(stats["links"], key=lambda l: l["utilization"])
         return (f"The links limit this run: {top['name']} is busy {top['utilization']:.1%} of the "

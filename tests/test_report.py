@@ -92,6 +92,7 @@ def test_bottleneck_sentence_names_the_key(bott, key):
           "manna": [{"node": 3, "busy": 0.9}], "visa": [{"channel": "mono", "busy": 0.8, "fb_stall": 0.6}]}
     s = bottleneck_sentence(st, load_config(None, []))
     assert key in s and s.count(".") >= 1 and "\n" not in s
+    assert "camera.fit" in bottleneck_sentence({**st, "bottleneck": "none"}, load_config(None, []))
 
 
 # ---------------------------------------------------------------- bad input
