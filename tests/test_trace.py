@@ -172,6 +172,9 @@ def test_trace_holds_the_models_figures(stereo_runs):
             init = [e for e in kids if e["name"] == "Z-filter init"]
             assert len(init) == 1 and init[0]["args"]["entries"] == cs["fcm_init_entries"]
             assert ps(init[0]["dur"]) == round(cs["fcm_init_s"] / PS)
+            drain = [e for e in kids if e["name"] == "RGB pipeline drain"]
+            assert len(drain) == 1 and ps(drain[0]["dur"]) == round(cs["pipeline_drain_s"] / PS)
+            assert ps(drain[0]["ts"] + drain[0]["dur"]) == ps(init[0]["ts"]), "the drain ends where the init starts"
             rm = [e for e in kids if e["name"] == "RM load"]
             assert len(rm) == (1 if f + 1 < FRAMES else 0)     # the next frame's maps
 

@@ -12,8 +12,9 @@ Each frame leaves its timeline in ``VisaNode.timeline``: one row per
 interval of the VISA's virtual clock, (kind, start ps, end ps, count,
 delivery), in time order: triangle batches rendered (count: parameter
 sets), waits for a delivery that has not arrived, RM loads (count: RM
-entries) and, at the frame's end, the RGB pipeline's drain with the
-Z-filter's FCM segment init (count: FCM entries, delivery -1).  The times
+entries) and, at the frame's end, the RGB pipeline's drain (count:
+stages) and the Z-filter's FCM segment init (count: entries), both with
+delivery -1.  The times
 are the model's own: the kernel reports the time it reached each batch's
 gate.
 """
@@ -26,7 +27,7 @@ from .renderer import PS, VisaRenderer
 
 
 #: kinds of the timeline's intervals
-TL_TRIANGLES, TL_WAIT, TL_RM_LOAD, TL_FCM_INIT = range(4)
+TL_TRIANGLES, TL_WAIT, TL_RM_LOAD, TL_FCM_INIT, TL_DRAIN = range(5)
 TIMELINE_COLUMNS = 5        # kind, start ps, end ps, count, delivery index
 
 
@@ -100,7 +101,9 @@ class VisaNode:
         t_init = r.t
         st = r.end_frame()
         busy += (st["fcm_init_entries"] + r.rgb_stages) * r.t_pix
-        tl.append([[TL_FCM_INIT, t_init, r.t, st["fcm_init_entries"], -1]])
+        t_drained = t_init + r.rgb_stages * r.t_pix
+        tl.append([[TL_DRAIN, t_init, t_drained, r.rgb_stages, -1],
+                   [TL_FCM_INIT, t_drained, r.t, st["fcm_init_entries"], -1]])
         self.timeline = np.concatenate([np.asarray(x, np.int64).reshape(-1, TIMELINE_COLUMNS) for x in tl])
         st["end_s"] = r.t * PS
         st["busy_s"] = busy * PS

@@ -33,7 +33,7 @@ from network.host.wire import (MAX_ENVELOPE_BYTES, decode_envelope, encode_envel
 from network.model.links import HORIZON_TICKS, TICK, NetworkModel
 from network.model.topology import Topology
 from visa import paramset
-from visa.node import TIMELINE_COLUMNS, TL_FCM_INIT, VisaNode
+from visa.node import TIMELINE_COLUMNS, TL_DRAIN, VisaNode
 
 from ..errors import ConfigError
 from ..output import write_png
@@ -143,7 +143,7 @@ def _check_timeline(r, tl, n_deliveries):
     who = f"rank {r}"
     if tl.dtype != np.int64 or tl.ndim != 2 or tl.shape[1] != TIMELINE_COLUMNS:
         raise _bad(who, f"VISA timeline of shape {tl.shape}, expected (N, {TIMELINE_COLUMNS})")
-    if len(tl) and ((tl[:, 0] < 0).any() or (tl[:, 0] > TL_FCM_INIT).any() or (tl[:, 1] < 0).any()
+    if len(tl) and ((tl[:, 0] < 0).any() or (tl[:, 0] > TL_DRAIN).any() or (tl[:, 1] < 0).any()
                     or (tl[:, 2] < tl[:, 1]).any() or (tl[:, 2] >= HORIZON_TICKS).any()
                     or (tl[1:, 1] < tl[:-1, 2]).any() or (tl[:, 3] < 0).any()
                     or (tl[:, 4] < -1).any() or (tl[:, 4] >= n_deliveries).any()):

@@ -30,7 +30,7 @@ from pathlib import Path
 import numpy as np
 
 from network.model.topology import natural_key
-from visa.node import TL_FCM_INIT, TL_RM_LOAD, TL_TRIANGLES, TL_WAIT
+from visa.node import TL_DRAIN, TL_FCM_INIT, TL_RM_LOAD, TL_TRIANGLES, TL_WAIT
 
 from ..errors import UserError
 from ..output import atomic_write
@@ -45,7 +45,7 @@ FRAMES, MANNA, LINKS, VISA = "frames", "MANNA nodes", "network links", "VISA"
 GROUP_ORDER = {FRAMES: 10, MANNA: 20, LINKS: 30, VISA: 40}
 
 VISA_SLICE = {TL_TRIANGLES: "triangles", TL_WAIT: "wait for data", TL_RM_LOAD: "RM load",
-              TL_FCM_INIT: "Z-filter init"}
+              TL_DRAIN: "RGB pipeline drain", TL_FCM_INIT: "Z-filter init"}
 
 
 
@@ -336,13 +336,15 @@ class RunFrame:
                 if not len(x):
                     continue
                 args = {}
-                if kind != TL_FCM_INIT:
+                if kind not in (TL_FCM_INIT, TL_DRAIN):
                     r = rows[self.delivered[c][x[:, 4]]]
                     args = {"manna_node": r[:, 0], "message": r[:, 1]}
                 if kind == TL_TRIANGLES:
                     args["parameter_sets"] = x[:, 3]
                 elif kind in (TL_RM_LOAD, TL_FCM_INIT):
                     args["entries"] = x[:, 3]
+                else:
+                    args["stages"] = x[:, 3]
                 tr.slices(VISA, name, what, t0 + x[:, 1], t0 + x[:, 2], args)
 
 
@@ -361,7 +363,9 @@ def trace_render_frame(tr: Trace, f: int, channels):
         tr.track(VISA, track, key=(i,))
         tr.slice(VISA, track, f"frame {f}", a, c)
         tr.slice(VISA, track, "triangles", a, b, {"parameter_sets": int(st.get("parameter_sets", 0))})
-        tr.slice(VISA, track, "Z-filter init", b, c, {"entries": int(st.get("fcm_init_entries", 0))})
+        d = b + to_ps(st.get("pipeline_drain_s", 0.0))
+        tr.slice(VISA, track, "RGB pipeline drain", b, d)
+        tr.slice(VISA, track, "Z-filter init", d, c, {"entries": int(st.get("fcm_init_entries", 0))})
         if st.get("rm_entries_loaded"):
             tr.instant(VISA, track, "RM load", a, {"entries": int(st["rm_entries_loaded"])})
     start = max(a for _, (a, _b, _c), _s in channels)
