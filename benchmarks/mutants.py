@@ -115,10 +115,10 @@ MUTANTS: list[Mutant] = [
       "coloured light: green read from the blue RM", SHADER),
     # ---- HLS -> RGB
     M("HLS", "visa/hls.py", "    r = _value(m1, m2, h + 120.0)", "    r = _value(m1, m2, h - 120.0)",
-      "HLS->RGB: red computed at blue's hue offset", ("test_zfilter.py", "test_methods.py")),
+      "HLS->RGB: red computed at blue's hue offset", ("test_hls.py", "test_zfilter.py", "test_methods.py")),
     M("HLS", "visa/hls.py", "    l = np.arange(fx.RM_ONE + 1) / fx.RM_ONE",
       "    l = np.arange(fx.RM_ONE + 1) / (fx.RM_ONE + 1)",
-      "HLS table: 12-bit lightness scaled by 1/4096 instead of 1/4095", ("test_zfilter.py", "test_methods.py")),
+      "HLS table: 12-bit lightness scaled by 1/4096 instead of 1/4095", ("test_hls.py", "test_zfilter.py", "test_methods.py")),
     # ---- Z-filter, frame counter memory
     M("Z-filter", "visa/fast/kernel.py", "                                if zi >= zmem[p]:",
       "                                if zi > zmem[p]:",
