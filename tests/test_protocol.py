@@ -179,11 +179,12 @@ def test_rm_block_wrong_size_or_length(node_msgs):
     _rejects(_repack(data, n_maps=maps.shape[0] + 1), "rm_block.data")
 
 
-@pytest.mark.parametrize("n_maps", [4, 9])
+@pytest.mark.parametrize("n_maps", [2, 4, 9])
 def test_rm_block_more_maps_than_a_bank(n_maps):
-    """A bank of the RM memory holds one map per colour (R, G, B): a block
-    of more maps would overwrite the bank in use (4) or not fit the eight
-    RM memories at all (9, the VISA raises in the middle of its frame)."""
+    """A bank of the RM memory holds one map (L) or one per colour (R, G, B):
+    two maps are neither (the VISA would read a blue map never sent), more
+    would overwrite the bank in use (4) or not fit the eight RM memories at
+    all (9, the VISA raises in the middle of its frame)."""
     maps = np.zeros((n_maps, 45, 45), np.uint16)
     with pytest.raises(ValueError, match="n_maps"):      # the sender refuses it
         proto.encode_rm(0, 0, 0, 0, maps)
