@@ -140,8 +140,8 @@ MUTANTS: list[Mutant] = [
       "image bus: no 25 ns displacement between writes", FB),
     M("banks", "visa/fast/framebuffer.py", "    if hd == bank_ring.shape[1]:",
       "    if hd >= bank_ring.shape[1] - 1:", "bank controller queue one write shorter", FB),
-    M("banks", "visa/framebuffer.py", "        half = self.color[self.back]",
-      "        half = self.color[self.front]", "frame-buffer clear wipes the shown half", FB),
+    M("banks", "visa/framebuffer.py", "        self._fill(self.back)",
+      "        self._fill(self.front)", "frame-buffer clear wipes the shown half", FB),
     # ---- MANNA setup (scalar)
     M("setup", "manna/setup.py", "    ok = area2 < 0\n", "    ok = area2 <= 0\n",
       "setup keeps zero-area triangles", SETUP),
