@@ -10,6 +10,8 @@ import numpy as np
 from numba import njit
 
 
+from visa.state import as_float
+
 from .costmodel import MannaCost
 from .mesh.mesh import Mesh
 from .pipeline import node_frame
@@ -93,6 +95,15 @@ class MannaNode:
         self.layout = cfg["visa"]["paramset_layout"]
         self.busy = 0.0          # virtual compute seconds, whole run
         self.finish = 0.0        # last frame's compute end
+
+    def snapshot(self) -> dict:
+        """What a node carries from frame to frame: its busy time (its
+        triangles, batches and streams are made anew every frame)."""
+        return {"busy": float(self.busy), "finish": float(self.finish)}
+
+    def restore(self, s: dict) -> None:
+        self.busy = as_float(s["busy"], "MANNA busy time")
+        self.finish = as_float(s["finish"], "MANNA finish time")
 
     def frame(self, f: int, chans, lightings, model, rm_jobs=(), rm_base=None) -> list[Message]:
         """rm_jobs: [(channel index, maps)] this node computes first.

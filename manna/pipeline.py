@@ -16,6 +16,7 @@ import numpy as np
 
 
 from visa.shading import METHODS, ShadingMethod
+from visa.state import copy_into
 
 from .extend import extend, polar_angles
 from .fast.geometry import geometry_fast
@@ -127,3 +128,21 @@ class RMCache:
             self.key = key
             return self.maps, int(self.maps.size)
         return self.maps, 0
+
+    def snapshot(self) -> dict:
+        """The maps and what they were computed for (a resumed run then
+        recomputes them exactly when the uninterrupted one would)."""
+        return {"key": None if self.key is None else list(self.key), "maps": self.maps}
+
+    def restore(self, s: dict) -> None:
+        key, maps = s["key"], s["maps"]
+        if key is None or maps is None:
+            self.key = self.maps = None
+            return
+        if not (isinstance(key, list) and all(type(k) is bytes for k in key)):
+            raise ValueError("reflectance-map key: saved a bad key")
+        if maps.ndim != 3 or maps.shape[1:] != (self.rm_size, self.rm_size):
+            raise ValueError(f"reflectance maps: saved shape {list(maps.shape)} for {self.rm_size} maps")
+        self.maps = np.empty(maps.shape, np.uint16)
+        copy_into(self.maps, maps, "reflectance maps")
+        self.key = tuple(key)

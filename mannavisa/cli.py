@@ -27,13 +27,16 @@ from .studies.bandwidth import summary as sweep_summary
 from .studies.paper import format_table, paper_rows
 from .system.driver import render
 from .system.frames import frame_warnings
+from .system.checkpoint import DEFAULT_EVERY, DIR_NAME as CHECKPOINT_DIR
+from .system.checkpoint import Checkpointer, RunFinished, default_every, make_record, resume_point
 from .system.run import run
 
 
-def _common(p: argparse.ArgumentParser):
+def _common(p: argparse.ArgumentParser, out_required: bool = True):
     p.add_argument("config", nargs="?", default=None,
                    help="TOML configuration file (default: every key at its default; see `mannavisa keys`)")
-    p.add_argument("--out", required=True, help="output directory (created if missing)")
+    p.add_argument("--out", required=out_required,
+                   help="output directory (created if missing)" + ("" if out_required else "; with --resume: DIR"))
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="SECTION.KEY=VALUE",
                    help="override a config key (repeatable; `mannavisa keys` lists them)")
     p.add_argument("--frames", type=int, default=1, help="frames to render (default 1)")
@@ -52,7 +55,14 @@ def run_options(p: argparse.ArgumentParser, worker: bool = False):
     """The options of a distributed run: `mannavisa run` and the worker
     module (`python -m mannavisa.worker`), which lists the launcher's own
     options only to say why they do not apply there."""
-    _common(p)
+    _common(p, out_required=False)
+    p.set_defaults(frames=None)       # 1, or with --resume the run's own
+    p.add_argument("--checkpoint-every", type=int, default=None, metavar="N",
+                   help=f"write a checkpoint into DIR/{CHECKPOINT_DIR}/ every N frames (default: "
+                        f"{DEFAULT_EVERY} for runs longer than {DEFAULT_EVERY} frames; 0: none)")
+    p.add_argument("--resume", default=None, metavar="DIR",
+                   help="continue the run in DIR from its newest checkpoint (config, frames and --set "
+                        "from DIR; any process count)")
     g = p.add_argument_group("ignored under mpiexec (each gets one warning line)") if worker else p
     helps = ({k: f"ignored: {v}" for k, v in NOT_UNDER_MPI.items()} if worker else
              {"np": "OS processes (default: channels + 1); under mpiexec: mpiexec's -n",
@@ -103,6 +113,8 @@ def build_parser() -> argparse.ArgumentParser:
 def _load(args, notes: list | None = None):
     """The command's config, with --frames checked."""
     cfg = load_config(args.config, args.overrides, notes)
+    if args.frames is None:
+        args.frames = 1
     if args.frames < 1:
         raise UserError(f"--frames: must be at least 1, got {args.frames}")
     return cfg
@@ -157,10 +169,45 @@ def cmd_render(args) -> int:
     return 0
 
 
-def _run_and_write(cfg, args, tp, notes=()) -> int:
+def _checkpoints(cfg, args, notes, resume=None) -> Checkpointer:
+    """The run's checkpoint hooks: a new run's record, or the resumed one's
+    (a --checkpoint-every given again replaces its interval)."""
+    if args.checkpoint_every is not None and args.checkpoint_every < 0:
+        raise UserError(f"--checkpoint-every: must be 0 (none) or more, got {args.checkpoint_every}")
+    if resume is not None:
+        rec = dict(resume[1]["record"])
+        if args.checkpoint_every is not None:
+            rec["every"] = args.checkpoint_every
+        return Checkpointer(args.out, rec, resume)
+    every = default_every(args.frames) if args.checkpoint_every is None else args.checkpoint_every
+    return Checkpointer(args.out, make_record(cfg, args.frames, every, args.config, args.overrides, notes))
+
+
+def _resumed(args):
+    """--resume DIR: the config, notes and checkpoint of the run in DIR;
+    args take the run's own CONFIG, --set, --frames and --out.  A bad or
+    foreign checkpoint is a UserError (DIR unchanged); a finished run
+    raises RunFinished."""
+    d = args.resume
+    if args.config is not None or args.overrides:
+        raise UserError(f"--resume {d}: the run's config is taken from {d}; give no CONFIG or --set")
+    if getattr(args, "force", False):
+        raise UserError(f"--resume {d}: --force would clear the run it resumes")
+    if args.out is not None and Path(args.out).resolve() != Path(d).resolve():
+        raise UserError(f"--out {args.out}: --resume {d} continues in {d}")
+    path, body = resume_point(d)
+    rec = body["record"]
+    if args.frames is not None and args.frames != rec["frames"]:
+        raise UserError(f"--frames {args.frames}: the run in {d} has {rec['frames']} frames")
+    args.out, args.config, args.overrides, args.frames = d, rec["config_file"], list(rec["overrides"]), rec["frames"]
+    return rec["config"], list(rec["notes"]), (path, body)
+
+
+def _run_and_write(cfg, args, tp, notes=(), resume=None) -> int:
     t0 = time.perf_counter()
+    ck = _checkpoints(cfg, args, notes, resume)
     stats, r = run(cfg, tp, frames=args.frames, out_dir=args.out,
-                   progress=tp.rank == 0 and sys.stderr.isatty())
+                   progress=tp.rank == 0 and sys.stderr.isatty(), checkpoints=ck)
     if tp.rank == 0:
         stats = complete(stats, RUN, cfg, r.mesh, r.names, args.config, args.overrides, notes,
                          frame_warnings(r.scene, stats["per_frame"]), time.perf_counter() - t0, tp.size)
@@ -178,19 +225,36 @@ def cmd_run(args) -> int:
     if under_mpi():
         return cmd_run_worker(args)
     notes: list = []
-    cfg = _load(args, notes)     # fail fast, before any process starts
-    _no_lazy(cfg, args)
-    prepare_out(args.out, args.force)
+    resume = None
+    if args.resume is not None:
+        try:
+            cfg, notes, resume = _resumed(args)       # checked before any process starts
+        except RunFinished as e:
+            print(f"mannavisa: {e}", flush=True)
+            return 0
+        _checkpoints(cfg, args, notes, resume)
+    else:
+        if args.out is None:
+            raise UserError("--out: required (or --resume DIR)")
+        cfg = _load(args, notes)     # fail fast, before any process starts
+        _no_lazy(cfg, args)
+        _checkpoints(cfg, args, notes)
+        prepare_out(args.out, args.force)
     _first_compile_note()
     if args.embedded:
         _say("note", notes)
-        return _run_and_write(cfg, args, InprocTransport(), notes)
+        return _run_and_write(cfg, args, InprocTransport(), notes, resume)
     np_ = args.np if args.np is not None else int(cfg["system"]["channels"]) + 1
     if np_ < 1:
         raise UserError(f"--np: must be at least 1, got {np_}")
-    wargs = ([] if args.config is None else [args.config]) + ["--out", args.out, "--frames", str(args.frames)]
-    for o in args.overrides:
-        wargs += ["--set", o]
+    if resume is not None:
+        wargs = ["--resume", args.out]
+    else:
+        wargs = ([] if args.config is None else [args.config]) + ["--out", args.out, "--frames", str(args.frames)]
+        for o in args.overrides:
+            wargs += ["--set", o]
+    if args.checkpoint_every is not None:
+        wargs += ["--checkpoint-every", str(args.checkpoint_every)]
     rc = 1
     try:
         rc = launch(wargs, np_, timeout=args.timeout)
@@ -235,13 +299,23 @@ def cmd_run_worker(args) -> int:
     record_pid(tp.rank)
     launched = bool(os.environ.get(STATUS_ENV))
     notes: list = []
+    resume = None
     if not launched:
-        err, cfg = "", None
+        err, cfg, done = "", None, ""
         try:
-            cfg = _load(args, notes)
-            _no_lazy(cfg, args)
-            if tp.rank == 0:
-                prepare_out(args.out, args.force)
+            if args.resume is not None:
+                cfg, notes, resume = _resumed(args)
+                _checkpoints(cfg, args, notes, resume)
+            else:
+                if args.out is None:
+                    raise UserError("--out: required (or --resume DIR)")
+                cfg = _load(args, notes)
+                _no_lazy(cfg, args)
+                _checkpoints(cfg, args, notes)
+                if tp.rank == 0:
+                    prepare_out(args.out, args.force)
+        except RunFinished as e:
+            done = str(e)
         except INPUT_ERRORS as e:
             err = user_message(e)
         err = _agree(tp, err)
@@ -249,18 +323,24 @@ def cmd_run_worker(args) -> int:
             if tp.rank == 0:
                 print(f"mannavisa: error: {err}", file=sys.stderr, flush=True)
             return UserError.exit_code
+        if _agree(tp, done):
+            if tp.rank == 0:
+                print(f"mannavisa: {done}", flush=True)
+            return 0
         if tp.rank == 0:
             _say("warning", _ignored(args, tp.size))
             _say("note", notes)
     try:
-        if launched:
+        if launched and args.resume is not None:
+            cfg, notes, resume = _resumed(args)
+        elif launched:
             cfg = load_config(args.config, args.overrides, notes)
         set_orphan_cleanup(args.out, _frame_files(cfg))
         if tp.rank == 0:
             Path(args.out).mkdir(parents=True, exist_ok=True)
             if launched:
                 _say("note", notes)
-        rc = _run_and_write(cfg, args, tp, notes)
+        rc = _run_and_write(cfg, args, tp, notes, resume)
         record_done(tp.rank)
         return rc
     except BaseException as e:   # one line naming the rank, then end the whole job

@@ -25,6 +25,7 @@ from pathlib import Path
 
 from .errors import UserError
 from .output import abandon_writes
+from .rundir import CHECKPOINTS
 
 MPI_ENV = ("PMI_RANK", "PMI_SIZE", "PMIX_RANK", "OMPI_COMM_WORLD_SIZE", "SLURM_PROCID", "MPI_LOCALRANKID")
 STATUS_ENV = "MANNAVISA_STATUS_DIR"
@@ -325,7 +326,7 @@ def clean_partial(out_dir, frame_files=None) -> None:
     (`frame_files`: the file suffixes one frame writes, e.g. left, right,
     anaglyph), so --out never holds half a frame."""
     out = Path(out_dir)
-    for p in out.glob(".*.tmp"):
+    for p in [*out.glob(".*.tmp"), *out.glob(f"{CHECKPOINTS}/.*.tmp")]:
         try:
             p.unlink()
         except OSError:

@@ -8,6 +8,8 @@ from pathlib import Path
 from .errors import UserError
 
 MARK = (".png", ".json", ".csv", ".toml")
+#: where `mannavisa run` keeps its checkpoints (system/checkpoint.py DIR_NAME)
+CHECKPOINTS = "checkpoints"
 
 
 def prepare_out(path, force: bool = False) -> Path:
@@ -15,7 +17,8 @@ def prepare_out(path, force: bool = False) -> Path:
     if p.exists() and not p.is_dir():
         raise UserError(f"--out {path}: exists and is not a directory")
     if p.is_dir():
-        old = [q for q in p.iterdir() if q.suffix in MARK or (q.name.startswith(".") and q.suffix == ".tmp")]
+        old = [q for q in p.iterdir() if q.suffix in MARK or (q.name.startswith(".") and q.suffix == ".tmp")
+               or (q.name == CHECKPOINTS and q.is_dir())]
         if old and not force:
             raise UserError(f"--out {path}: holds an earlier run ({old[0].name}, ...); "
                             f"use --force to replace it or choose another directory")
@@ -24,7 +27,7 @@ def prepare_out(path, force: bool = False) -> Path:
                 # results, and temporaries an interrupted atomic write left
                 if q.is_file() and (q.suffix in MARK or (q.name.startswith(".") and q.suffix == ".tmp")):
                     q.unlink()
-                elif q.is_dir() and q.name.startswith("frame"):
+                elif q.is_dir() and (q.name.startswith("frame") or q.name == CHECKPOINTS):
                     shutil.rmtree(q)
     p.mkdir(parents=True, exist_ok=True)
     return p

@@ -14,6 +14,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from .state import as_int
+
 BANKS = 8
 BANK_NAMES = "ABCDEFGH"
 SEQUENCES = {"even-odd": 0, "plain": 1}
@@ -69,3 +71,13 @@ class FrameBuffer:
     def image(self, half: int | None = None) -> np.ndarray:
         h = self.front if half is None else half
         return self.color[h].reshape(self.height, self.width, 3)
+
+    # -- checkpoints (mannavisa/system/checkpoint.py) ---------------------
+    def snapshot(self) -> dict:
+        """Which half video shows.  The pixels are not saved: the drawing
+        half is cleared before every frame and the shown half is never
+        read back, so no later frame depends on them."""
+        return {"front": int(self.front)}
+
+    def restore(self, s: dict) -> None:
+        self.front = as_int(s["front"], "frame buffer half") & 1

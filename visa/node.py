@@ -13,6 +13,7 @@ import numpy as np
 
 from . import paramset
 from .renderer import PS, VisaRenderer
+from .state import as_float
 
 
 class VisaNode:
@@ -86,6 +87,14 @@ class VisaNode:
         self.busy += busy * PS
         self.stall += st["fb_stall_s"]
         return st
+
+    def snapshot(self) -> dict:
+        return {"renderer": self.r.snapshot(), "busy": float(self.busy), "stall": float(self.stall)}
+
+    def restore(self, s: dict) -> None:
+        self.r.restore(s["renderer"])
+        self.busy = as_float(s["busy"], "VISA busy time")
+        self.stall = as_float(s["stall"], "VISA stall time")
 
     def _render(self, src, stream, start, count, arrival) -> int:
         fields, side, gate = src.gather(stream, start, count, arrival)

@@ -16,6 +16,7 @@ from .framebuffer import SEQUENCES, FrameBuffer
 from .hls import HLSTable
 from .normal_shader import atan_table, zn_rim_factor
 from .shading import EXTENDED_MODES, MODE_FAST_PHONG, MODE_PHONG
+from .state import as_int, copy_into
 from .zfilter import ZFilter
 
 # stand-ins for the arrays a batch's modes do not read
@@ -184,6 +185,28 @@ class VisaRenderer:
         self.rm_entries_loaded = 0
         self.frame += 1
         return st
+
+    # -- checkpoints (mannavisa/system/checkpoint.py) ---------------------
+    def snapshot(self) -> dict:
+        """The hardware state a frame boundary carries over: Z-filter (z
+        memory, FCM, FC), the eight RM memories (the next frame's maps
+        already loaded into the other bank), bank timers, counters, clock.
+        Tables built from the config (atan, HLS) are not saved."""
+        return {"zfilter": self.zf.snapshot(), "framebuffer": self.fb.snapshot(),
+                "rms": self.rms, "rm_touch": self.rm_touch, "bank_ring": self.bank_ring,
+                "bank_head": self.bank_head, "bank_last": self.bank_last, "counters": self.counters,
+                "t": int(self.t), "frame": int(self.frame), "rm_entries_loaded": int(self.rm_entries_loaded)}
+
+    def restore(self, s: dict) -> None:
+        self.zf.restore(s["zfilter"])
+        self.fb.restore(s["framebuffer"])
+        for k, what in (("rms", "RM memories"), ("rm_touch", "RM cells addressed"),
+                        ("bank_ring", "bank queues"), ("bank_head", "bank queue heads"),
+                        ("bank_last", "bank timers"), ("counters", "counters")):
+            copy_into(getattr(self, k), s[k], what)
+        self.t = as_int(s["t"], "VISA clock")
+        self.frame = as_int(s["frame"], "VISA frame")
+        self.rm_entries_loaded = as_int(s["rm_entries_loaded"], "RM entries loaded")
 
     def image(self) -> np.ndarray:
         """The half video shows (the frame just finished)."""

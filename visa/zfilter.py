@@ -13,6 +13,7 @@ from __future__ import annotations
 import numpy as np
 
 from . import fixedpoint as fx
+from .state import as_int, copy_into
 
 
 class ZFilter:
@@ -55,3 +56,19 @@ class ZFilter:
         self.next_segment = (k + 1) % self.segments
         self.fc = (self.fc + 1) & ((1 << self.bits) - 1)
         return int(b - a)
+
+    # -- checkpoints (mannavisa/system/checkpoint.py) ---------------------
+    def snapshot(self) -> dict:
+        """z memory, FCM, FC and the next segment to initialise: all the
+        Z-filter carries from one frame into the next."""
+        return {"zmem": self.zmem, "fcm": self.fcm, "fc": int(self.fc),
+                "next_segment": int(self.next_segment),
+                "comparisons": int(self.comparisons), "skipped": int(self.skipped)}
+
+    def restore(self, s: dict) -> None:
+        copy_into(self.zmem, s["zmem"], "z memory")
+        copy_into(self.fcm, s["fcm"], "frame counter memory")
+        self.fc = as_int(s["fc"], "frame counter") & ((1 << self.bits) - 1)
+        self.next_segment = as_int(s["next_segment"], "FCM segment") % self.segments
+        self.comparisons = as_int(s["comparisons"], "z comparisons")
+        self.skipped = as_int(s["skipped"], "z writes without comparison")

@@ -34,6 +34,7 @@ from network.model.links import HORIZON_TICKS, TICK, NetworkModel
 from network.model.topology import Topology
 from visa import paramset
 from visa.node import VisaNode
+from visa.state import copy_into
 
 from ..errors import ConfigError
 from ..output import write_png
@@ -495,6 +496,39 @@ class Run:
         kind, comp = composite(self.cfg, self.names, planes)
         self._write(out / image_name(f, kind), comp)
 
+    # -- checkpoints (system/checkpoint.py) --------------------------------
+    def roles(self) -> dict:
+        """This rank's stateful roles, {kind: {id: object}}; each has
+        snapshot() / restore() and is saved by id, not by rank."""
+        return {"manna": self.nodes, "visa": self.visas}
+
+    def snapshot(self) -> dict:
+        """The run's own state at a frame boundary: what every rank holds
+        alike (RM caches, which RM bank each VISA shades from) and the
+        totals rank 0 keeps for stats.json."""
+        return {"rm": {n: c.snapshot() for n, c in self.rm.items()},
+                "rm_base": [int(self.rm_base[c]) for c in range(len(self.chans))],
+                "startup_rm_entries": int(self.startup_rm_entries),
+                "frame_times": list(self.frame_times), "link_bytes": dict(self.link_bytes),
+                "link_busy": dict(self.link_busy), "visa_busy": self.visa_busy,
+                "visa_stall": self.visa_stall, "manna_busy": self.manna_busy,
+                "per_frame": self.per_frame, "wire_bytes": int(self.wire_bytes),
+                "psets": int(self.psets), "pset_bytes": int(self.pset_bytes)}
+
+    def restore(self, s: dict) -> None:
+        for n, c in self.rm.items():
+            c.restore(s["rm"][n])
+        base = s["rm_base"]
+        if len(base) != len(self.chans) or not all(b in (0, 3) for b in base):
+            raise ValueError("RM banks: saved for another channel count")
+        self.rm_base = dict(enumerate(base))
+        self.startup_rm_entries = s["startup_rm_entries"]
+        for k in ("frame_times", "link_bytes", "link_busy", "per_frame", "wire_bytes", "psets",
+                  "pset_bytes"):
+            setattr(self, k, s[k])
+        for k in ("visa_busy", "visa_stall", "manna_busy"):
+            copy_into(getattr(self, k), s[k], k)
+
     # ------------------------------------------------------------------
     def stats(self) -> dict:
         total = float(sum(self.frame_times))
@@ -537,15 +571,21 @@ class Run:
         }
 
 
-def run(cfg: dict, transport, frames: int = 1, out_dir=None, progress: bool = False):
-    """Run `frames` frames; returns (stats, Run) on rank 0, (None, Run) elsewhere."""
+def run(cfg: dict, transport, frames: int = 1, out_dir=None, progress: bool = False,
+        checkpoints=None):
+    """Run `frames` frames; returns (stats, Run) on rank 0, (None, Run) elsewhere.
+    checkpoints: a system.checkpoint.Checkpointer (writes checkpoints,
+    or resumes from one)."""
     r = Run(cfg, transport)
     r.frames_total = frames
-    it = range(frames)
+    first = checkpoints.start(r) if checkpoints is not None else 0
+    it = range(first, frames)
     if progress and transport.rank == 0:
-        it = tqdm(it, desc="frames", unit="frame", leave=False)
+        it = tqdm(it, desc="frames", unit="frame", leave=False, initial=first, total=frames)
     for f in it:
         r.frame(f, out_dir)
+        if checkpoints is not None:
+            checkpoints.after_frame(r, f)
     r.flush()
     if transport.rank == 0:
         return r.stats(), r
