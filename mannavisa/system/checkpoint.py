@@ -17,9 +17,10 @@ File DIR/checkpoints/frameNNNNNN.ckpt (NNNNNN: the next frame to render):
     u32 BE    format version (FORMAT_VERSION)
     u64 BE    payload length
     32 bytes  SHA-256 of the payload
-    payload   zlib (level 1) of one msgpack envelope of kind "checkpoint"
-              (network/host/wire.py: size limits, no ext types, arrays as
-              dtype + shape + bytes; nothing on disk is unpickled or run)
+    payload   one msgpack envelope of kind "checkpoint" (network/host/wire.py:
+              size limits, no ext types, arrays as dtype + shape + bytes;
+              nothing on disk is unpickled or run).  Not compressed: zlib's
+              fastest level took as long as a 1280x1024 stereo frame.
 
 Written atomically (mannavisa/output.py); the newest KEEP are kept.
 DIR/config.toml, written when a checkpointing run starts, is the config
@@ -31,14 +32,13 @@ from __future__ import annotations
 import hashlib
 import re
 import struct
-import zlib
 from pathlib import Path
 
 import numpy as np
 
 from network.errors import WireError
 from network.host import wire
-from network.host.wire import MAX_ENVELOPE_BYTES, decode_envelope, encode_envelope, pack_array, unpack_array
+from network.host.wire import decode_envelope, encode_envelope, pack_array, unpack_array
 
 from ..config import dump_config
 from ..errors import UserError
@@ -52,7 +52,6 @@ DIR_NAME = CHECKPOINTS
 KEEP = 2
 #: --checkpoint-every when not given: every 50 frames for runs longer than that
 DEFAULT_EVERY = 50
-ZLIB_LEVEL = 1
 _NAME = re.compile(r"frame(\d{6})\.ckpt")
 _ARRAY_KEYS = {"dtype", "shape", "data"}
 
@@ -120,12 +119,15 @@ def gather(run) -> dict | None:
     (ids in order, so the file does not depend on the process count)."""
     roles = {kind: {str(i): _plain(o.snapshot()) for i, o in sorted(objs.items())}
              for kind, objs in run.roles().items()}
-    got = run.tp.gather_bytes(encode_envelope("checkpoint_part", run.rank, {"roles": roles}), root=0)
+    # rank 0 keeps its own share (no envelope round trip)
+    mine = b"" if run.rank == 0 else encode_envelope("checkpoint_part", run.rank, {"roles": roles})
+    got = run.tp.gather_bytes(mine, root=0)
     if run.rank != 0:
         return None
     merged: dict = {}
     for r, data in enumerate(got):
-        for kind, objs in decode_envelope(data, "checkpoint_part", f"rank {r}").body["roles"].items():
+        part = roles if r == 0 else decode_envelope(data, "checkpoint_part", f"rank {r}").body["roles"]
+        for kind, objs in part.items():
             merged.setdefault(kind, {}).update(objs)
     return {"roles": {k: dict(sorted(v.items(), key=lambda kv: int(kv[0]))) for k, v in merged.items()},
             "run": _plain(run.snapshot())}
@@ -148,7 +150,7 @@ def restore(run, body: dict, path) -> int:
 # -- files --------------------------------------------------------------
 def write(path: Path, body: dict) -> int:
     """Write one checkpoint atomically; returns its size in bytes."""
-    payload = zlib.compress(encode_envelope("checkpoint", 0, body), ZLIB_LEVEL)
+    payload = encode_envelope("checkpoint", 0, body)
     head = _HEAD.pack(MAGIC, FORMAT_VERSION, len(payload), hashlib.sha256(payload).digest())
 
     def put(f):
@@ -183,15 +185,8 @@ def read(path: Path) -> dict:
         raise bad(f"{len(payload) - n} trailing byte(s) after the payload")
     if hashlib.sha256(payload).digest() != digest:
         raise bad("checksum mismatch: the file is corrupt")
-    d = zlib.decompressobj()
     try:
-        raw = d.decompress(payload, MAX_ENVELOPE_BYTES + 1)
-    except zlib.error as e:
-        raise bad(f"corrupt payload ({e})") from None
-    if not d.eof or d.unconsumed_tail or len(raw) > MAX_ENVELOPE_BYTES:
-        raise bad("corrupt payload (not one complete zlib stream within the size limit)")
-    try:
-        body = decode_envelope(raw, "checkpoint", str(path)).body
+        body = decode_envelope(payload, "checkpoint", str(path)).body
         body = _arrays(body, str(path))
     except WireError as e:
         raise bad(f"corrupt payload ({e})") from None
