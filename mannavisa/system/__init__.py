@@ -8,4 +8,6 @@ into runs.
     run.py       the distributed emulation over the modeled crossbar
                  (``mannavisa run``), on any number of OS processes
     protocol.py  the message kinds MANNA nodes and run ranks exchange
+    checkpoint.py  checkpoints of a run and --resume (state by role, any
+                 process count)
 """
