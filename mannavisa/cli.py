@@ -233,6 +233,7 @@ def cmd_run(args) -> int:
             print(f"mannavisa: {e}", flush=True)
             return 0
         _checkpoints(cfg, args, notes, resume)
+        clean_partial(args.out, _frame_files(cfg))     # what a killed --embedded run left
     else:
         if args.out is None:
             raise UserError("--out: required (or --resume DIR)")

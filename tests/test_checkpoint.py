@@ -97,9 +97,14 @@ def test_checkpoints_kept_are_the_newest_two(runs):
 
 def test_resume_embedded_equals_uninterrupted(runs, tmp_path, capsys):
     d = stopped_copy(runs, tmp_path)
+    # what a SIGKILLed --embedded run leaves: temporaries, half a frame
+    (d / ".frame0005-left.png.x1.tmp").write_bytes(b"half")
+    (d / "checkpoints" / ".frame000006.ckpt.x2.tmp").write_bytes(b"half")
+    shutil.copy(d / "frame0004-left.png", d / "frame0005-left.png")
     rc, out, err = _main(["run", "--resume", d, "--embedded"], capsys)
     assert rc == 0, err
     same_run(runs["full"], d)
+    assert not list(d.rglob("*.tmp"))
     st = json.loads((d / "stats.json").read_text())
     # frames 0..3 came from the checkpoint only: their figures, the totals too
     assert st["frames"] == FRAMES and st["per_frame"][0]["frame"] == 0
