@@ -25,10 +25,10 @@ from .studies.accuracy import run_study
 from .studies.bandwidth import bandwidth_study, check_points, knee, parse_sweep, sweep_points
 from .studies.bandwidth import summary as sweep_summary
 from .studies.paper import format_table, paper_rows
-from .system.driver import render
-from .system.frames import frame_warnings
 from .system.checkpoint import DEFAULT_EVERY, DIR_NAME as CHECKPOINT_DIR
 from .system.checkpoint import Checkpointer, RunFinished, default_every, make_record, resume_point
+from .system.driver import render
+from .system.frames import frame_warnings
 from .system.run import run
 
 
