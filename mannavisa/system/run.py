@@ -34,6 +34,7 @@ from network.model.links import HORIZON_TICKS, TICK, NetworkModel
 from network.model.topology import Topology
 from visa import paramset
 from visa.node import TIMELINE_COLUMNS, TL_DRAIN, VisaNode
+from visa.state import copy_into
 
 from ..errors import ConfigError
 from ..output import write_png
@@ -570,6 +571,39 @@ class Run:
         kind, comp = composite(self.cfg, self.names, planes)
         self._write(out / image_name(f, kind), comp)
 
+    # -- checkpoints (system/checkpoint.py) --------------------------------
+    def roles(self) -> dict:
+        """This rank's stateful roles, {kind: {id: object}}; each has
+        snapshot() / restore() and is saved by id, not by rank."""
+        return {"manna": self.nodes, "visa": self.visas}
+
+    def snapshot(self) -> dict:
+        """The run's own state at a frame boundary: what every rank holds
+        alike (RM caches, which RM bank each VISA shades from) and the
+        totals rank 0 keeps for stats.json."""
+        return {"rm": {n: c.snapshot() for n, c in self.rm.items()},
+                "rm_base": [int(self.rm_base[c]) for c in range(len(self.chans))],
+                "startup_rm_entries": int(self.startup_rm_entries),
+                "frame_times": list(self.frame_times), "link_bytes": dict(self.link_bytes),
+                "link_busy": dict(self.link_busy), "visa_busy": self.visa_busy,
+                "visa_stall": self.visa_stall, "manna_busy": self.manna_busy,
+                "per_frame": self.per_frame, "wire_bytes": int(self.wire_bytes),
+                "psets": int(self.psets), "pset_bytes": int(self.pset_bytes)}
+
+    def restore(self, s: dict) -> None:
+        for n, c in self.rm.items():
+            c.restore(s["rm"][n])
+        base = s["rm_base"]
+        if len(base) != len(self.chans) or not all(b in (0, 3) for b in base):
+            raise ValueError("RM banks: saved for another channel count")
+        self.rm_base = dict(enumerate(base))
+        self.startup_rm_entries = s["startup_rm_entries"]
+        for k in ("frame_times", "link_bytes", "link_busy", "per_frame", "wire_bytes", "psets",
+                  "pset_bytes"):
+            setattr(self, k, s[k])
+        for k in ("visa_busy", "visa_stall", "manna_busy"):
+            copy_into(getattr(self, k), s[k], k)
+
     # ------------------------------------------------------------------
     def stats(self) -> dict:
         total = float(sum(self.frame_times))
@@ -613,15 +647,17 @@ class Run:
 
 
 def run(cfg: dict, transport, frames: int = 1, out_dir=None, progress=None, trace=None,
-        shade: bool = True, mesh=None):
+        shade: bool = True, mesh=None, checkpoints=None):
     """Run `frames` frames; returns (stats, Run) on rank 0, (None, Run) elsewhere.
     progress: rank 0 calls progress(frames done, virtual s, wall s) after
     each frame (True: a progress.FrameProgress bar); trace: a
     system.trace.Trace rank 0 fills with the traced frames; shade, mesh:
-    as for Run."""
+    as for Run; checkpoints: a system.checkpoint.Checkpointer (writes
+    checkpoints, or resumes from one)."""
     t0 = time.perf_counter()
     r = Run(cfg, transport, shade, mesh)
     r.frames_total = frames
+    first = checkpoints.start(r) if checkpoints is not None else 0
     bar = None
     if transport.rank != 0:
         progress = None
@@ -630,8 +666,10 @@ def run(cfg: dict, transport, frames: int = 1, out_dir=None, progress=None, trac
     if transport.rank == 0:
         r.trace = trace
     try:
-        for f in range(frames):
+        for f in range(first, frames):
             r.frame(f, out_dir)
+            if checkpoints is not None:
+                checkpoints.after_frame(r, f)
             if progress:
                 progress(f + 1, float(sum(r.frame_times)), time.perf_counter() - t0)
     finally:
