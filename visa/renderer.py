@@ -230,11 +230,13 @@ class VisaRenderer:
     def snapshot(self) -> dict:
         """The hardware state a frame boundary carries over: Z-filter (z
         memory, FCM, FC), the eight RM memories (the next frame's maps
-        already loaded into the other bank), bank timers, counters, clock.
+        already loaded into the other bank), bank timers, the SI's FIFO
+        ring and clock, counters, clock.
         Tables built from the config (atan, HLS) are not saved."""
         return {"zfilter": self.zf.snapshot(), "framebuffer": self.fb.snapshot(),
                 "rms": self.rms, "rm_touch": self.rm_touch, "bank_ring": self.bank_ring,
                 "bank_head": self.bank_head, "bank_last": self.bank_last, "counters": self.counters,
+                "si_ring": self.si_ring, "si_state": self.si_state,
                 "t": int(self.t), "frame": int(self.frame), "rm_entries_loaded": int(self.rm_entries_loaded)}
 
     def restore(self, s: dict) -> None:
@@ -242,7 +244,8 @@ class VisaRenderer:
         self.fb.restore(s["framebuffer"])
         for k, what in (("rms", "RM memories"), ("rm_touch", "RM cells addressed"),
                         ("bank_ring", "bank queues"), ("bank_head", "bank queue heads"),
-                        ("bank_last", "bank timers"), ("counters", "counters")):
+                        ("bank_last", "bank timers"), ("counters", "counters"),
+                        ("si_ring", "scanline FIFO"), ("si_state", "scanline initializer state")):
             copy_into(getattr(self, k), s[k], what)
         self.t = as_int(s["t"], "VISA clock")
         self.frame = as_int(s["frame"], "VISA frame")
