@@ -4,9 +4,11 @@ Targets (from the issue): 'phong' covers the same pixels as OpenGL
 (>= 99.5 % of the union of both coverages) and matches its colours to
 PSNR >= 40 dB over the pixels both cover; 'reflectance-map' with a viewer
 at infinity (the reference then uses V = (0, 0, 1) too) to >= 35 dB.
-Skipped when moderngl, an EGL driver or a test mesh is missing, except
-where MANNAVISA_REQUIRE_GL=1 (CI, .ci/run): there they fail, so the oracle
-cannot drop out of CI unnoticed.  On a failure the two images and a diff
+Skipped when moderngl or an EGL driver is missing, except where
+MANNAVISA_REQUIRE_GL=1 (CI, .ci/run): there they fail, so the oracle
+cannot drop out of CI unnoticed.  The file meshes' cases skip where
+../shared/data/meshes is not beside the checkout; the built-in meshes'
+cases run everywhere.  On a failure the two images and a diff
 image are written to the test's tmp_path.
 """
 from __future__ import annotations
@@ -60,7 +62,10 @@ CAMERAS = {
 def mesh_path(name: str) -> Path:
     p = MESH_DIR / name
     if not p.exists():
-        (pytest.fail if REQUIRE_GL else pytest.skip)(f"test mesh {name} not found in ../shared/data/meshes")
+        # the file meshes live beside the checkout, not in it: a clone
+        # elsewhere skips these cases, while the built-in meshes' cases
+        # keep the oracle in CI (MANNAVISA_REQUIRE_GL fails on no GL only)
+        pytest.skip(f"test mesh {name} not found in ../shared/data/meshes")
     return p
 
 

@@ -17,7 +17,9 @@ from mannavisa import progress
 
 needs_mpiexec = pytest.mark.skipif(not U.mpiexec().exists(), reason="bundled mpiexec not installed")
 LONG = 5                       # frames: more than a few
-BAR = re.compile(r"run: +\d+%\|.*?\| (\d+)/(\d+) \[.*?, virtual (\d+\.\d+) ms, wall/virtual (\d+\.\d+|-)\]")
+# one bar draw: nothing in it crosses into the next draw (a first draw
+# without the virtual-time postfix must not borrow the next one's)
+BAR = re.compile(r"run: +\d+%\|[^|\r]*\| (\d+)/(\d+) \[[^\]\r]*?, virtual (\d+\.\d+) ms, wall/virtual (\d+\.\d+|-)\]")
 
 
 def _bars(text: str) -> list[tuple[int, int, float]]:
