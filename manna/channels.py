@@ -13,6 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .camera import frustum, look_at, perspective, rotation_about
+from .camerapath import camera_at
 
 
 @dataclass
@@ -31,10 +32,11 @@ def channel_names(cfg: dict) -> list[str]:
     return [f"ch{i}" for i in range(n)]
 
 
-def channels(cfg: dict) -> list[Channel]:
+def channels(cfg: dict, frame: int = 0) -> list[Channel]:
+    """The channels of a frame; they follow the camera (path) of that frame."""
     cam, disp = cfg["camera"], cfg["display"]
     aspect = disp["width"] / disp["height"]
-    view = look_at(cam["eye"], cam["target"], cam["up"])
+    view = look_at(*camera_at(cfg, frame))
     near, far, fov = cam["near"], cam["far"], cam["fov_y"]
     out = cfg["system"]["output"]
     names = channel_names(cfg)

@@ -12,7 +12,7 @@ from numba import njit
 
 from .costmodel import MannaCost
 from .mesh.mesh import Mesh
-from .pipeline import node_frame
+from .objects import parts_frame, pset_phases
 
 RM_WORD = 2          # bytes per RM entry on the link (12-bit lightness in 16)
 RM_HEADER = 4
@@ -74,19 +74,38 @@ def _distinct_per_block(faces: np.ndarray, nb: int, n_vertices: int) -> np.ndarr
 
 
 class MannaNode:
-    def __init__(self, node_id: int, faces: np.ndarray, mesh, cfg: dict):
+    def __init__(self, node_id: int, faces: np.ndarray, mesh, cfg: dict, scene):
+        """faces: the node's share of the scene's faces (indices into mesh,
+        the combined mesh of scene, a manna.objects.Scene)."""
         self.id = node_id
         self.n_faces = len(faces)
         self.cfg = cfg
-        # the node's own share, as a mesh of just the vertices it uses
-        # (its local memory holds no more than that)
-        f = mesh.faces[faces]
-        uniq, inv = np.unique(f, return_inverse=True)
-        self.mesh = Mesh(mesh.positions[uniq], mesh.normals[uniq],
-                         inv.reshape(f.shape).astype(np.int32), mesh.name)
-        # distinct vertices per block of BLOCK faces (the transform work)
-        nb = -(-self.n_faces // BLOCK)
-        self.block_vertices = _distinct_per_block(inv.reshape(f.shape), nb, len(uniq))
+        self.scene = scene
+        faces = np.asarray(faces, np.int64)
+        if not scene.single:
+            # triangles grouped by map set (send order), each object's in
+            # the node's own order: an object's faces form one part
+            faces = faces[np.argsort(scene.face_rank[faces], kind="stable")]
+            obj = scene.face_object[faces]
+            cut = np.concatenate([[0], np.nonzero(np.diff(obj))[0] + 1, [len(faces)]])
+            groups = [(int(obj[a]), faces[a:b]) for a, b in zip(cut[:-1], cut[1:]) if b > a]
+        else:
+            groups = [(0, faces)]
+        # each part as a mesh of just the vertices it uses (the node's
+        # local memory holds no more than that)
+        self.parts, self.part_start, self.block_vertices = [], [], []
+        at = 0
+        for oi, fs in groups:
+            f = mesh.faces[fs]
+            uniq, inv = np.unique(f, return_inverse=True)
+            name = mesh.name if scene.single else scene.objects[oi].mesh.name
+            self.parts.append((oi, Mesh(mesh.positions[uniq], mesh.normals[uniq],
+                                        inv.reshape(f.shape).astype(np.int32), name)))
+            # distinct vertices per block of BLOCK faces (the transform work)
+            nb = -(-len(fs) // BLOCK)
+            self.block_vertices.append(_distinct_per_block(inv.reshape(f.shape), nb, len(uniq)))
+            self.part_start.append(at)
+            at += len(fs)
         self.cost = MannaCost(cfg)
         self.batch = int(cfg["system"]["batch_size"])
         self.timeout = float(cfg["system"]["batch_timeout"])
@@ -94,10 +113,11 @@ class MannaNode:
         self.busy = 0.0          # virtual compute seconds, whole run
         self.finish = 0.0        # last frame's compute end
 
-    def frame(self, f: int, chans, lightings, model, rm_jobs=(), rm_base=None) -> list[Message]:
-        """rm_jobs: [(channel index, maps)] this node computes first.
+    def frame(self, f: int, chans, models, rm_jobs=()) -> list[Message]:
+        """rm_jobs: [(channel index, maps, lights, key, compute)] this node
+        sends first (compute: it computes them, else they are in memory).
         The messages as objects (see frame_table for the same as arrays)."""
-        t = self.frame_table(f, chans, lightings, model, rm_jobs, rm_base)
+        t = self.frame_table(f, chans, models, rm_jobs)
         msgs = []
         for i in range(len(t.seq)):
             ci, cnt = int(t.channel[i]), int(t.count[i])
@@ -112,59 +132,71 @@ class MannaNode:
                                 float(t.ready[i]), cnt, payload))
         return msgs
 
-    def frame_table(self, f: int, chans, lightings, model, rm_jobs=(), rm_base=None) -> "MessageTable":
-        """One frame of this node: geometry and setup for every channel,
-        then its link messages as a table (numbered in send order)."""
+    def frame_table(self, f: int, chans, models, rm_jobs=()) -> "MessageTable":
+        """One frame of this node: geometry and setup for every channel
+        (manna.objects.ChannelScene), then its link messages as a table
+        (numbered in send order).  models: per object."""
         rm_ready, rm_ch, rm_n, rm_cnt, rm_maps = [], [], [], [], []
         t = 0.0
         done_keys = {}
-        for ci, maps, nlights, key in rm_jobs:
+        for job in rm_jobs:
+            ci, maps, nlights, key = job[:4]
+            compute = job[4] if len(job) > 4 else True
             if key not in done_keys:
-                t += self.cost.rm_seconds(int(maps.size), nlights)
-                done_keys[key] = t
-            rm_ready.append(done_keys[key])
+                if compute:
+                    t += self.cost.rm_seconds(int(maps.size), nlights)
+                    done_keys[key] = t
+            rm_ready.append(done_keys.get(key, t))
             rm_ch.append(ci)
             rm_n.append(int(maps.size) * RM_WORD + RM_HEADER)
             rm_cnt.append(int(maps.size))
             rm_maps.append(maps)
         n = self.n_faces
-        faces = None
         nch = len(chans)
         cyc = np.zeros((n, nch))
-        outs = []
+        outs, phases = [], []
         c = self.cost
         for ci, ch in enumerate(chans):
-            out = node_frame(self.mesh, self.cfg, lightings[ch.name], model, ch.view, ch.proj, faces,
-                             rm_index=(rm_base or {}).get(ci, 0))
+            out, counts = parts_frame(self.parts, self.scene, self.cfg, ch, models)
             fate = out.stats["fate"]
             n_psets = np.bincount(out.stats["pset_source"], minlength=n) if n else np.zeros(0)
             cyc[:, ci] = (c.cull + (fate >= 2) * c.clip_test + (fate == 3) * c.clip
                           + n_psets * c.setup)
-            # each vertex is transformed once, before the triangles that use it:
-            # charged to the first triangle of each 32-face block
-            if n:
-                cyc[::BLOCK, ci] += self.block_vertices * c.transform
+            for (oi, pm), a, bv in zip(self.parts, self.part_start, self.block_vertices):
+                if not ch.drawn[oi]:       # culled as a whole by its bounding sphere
+                    cyc[a:a + pm.n_faces, ci] = 0.0
+                elif pm.n_faces:
+                    # each vertex is transformed once, before the triangles that use
+                    # it: charged to the first triangle of each 32-face block
+                    cyc[a:a + pm.n_faces:BLOCK, ci] += bv * c.transform
             outs.append(out)
+            phases.append(pset_phases(self.parts, self.scene, ch, counts))
         # triangle-major timeline: each triangle for every channel in turn
         ready = t + np.cumsum(cyc.reshape(-1)).reshape(n, nch) / c.rate if n else np.zeros((0, nch))
         compute_end = t + (cyc.sum() / c.rate)
         self.streams = {}
         cols = [[np.asarray(rm_ready, np.float64)], [np.asarray(rm_ch, np.int64)],
                 [np.asarray(rm_n, np.int64)], [np.asarray(rm_cnt, np.int64)],
-                [np.zeros(len(rm_ready), np.int64)]]
+                [np.zeros(len(rm_ready), np.int64)], [np.zeros(len(rm_ready), np.int64)]]
         for ci, out in enumerate(outs):
             m = len(out.packed)
             if m == 0:
                 continue
             self.streams[ci] = out
             rs = out.packed.shape[1]           # parameter set (+ extension record)
-            sent, a, cnt = batches(ready[out.stats["pset_source"], ci], self.batch, self.timeout)
-            cols[0].append(sent)
-            cols[1].append(np.full(len(a), ci, np.int64))
-            cols[2].append(cnt * rs)
-            cols[3].append(cnt)
-            cols[4].append(a)
-        ready_s, chan, nbytes, count, start = (np.concatenate(x) for x in cols)
+            r = ready[out.stats["pset_source"], ci]
+            ph = phases[ci]
+            # a batch never spans two phases (the VISA reloads RM slots between)
+            cut = np.concatenate([[0], np.nonzero(np.diff(ph))[0] + 1, [m]])
+            for a0, b0 in zip(cut[:-1], cut[1:]):
+                sent, a, cnt = batches(r[a0:b0], self.batch, self.timeout)
+                cols[0].append(sent)
+                cols[1].append(np.full(len(a), ci, np.int64))
+                cols[2].append(cnt * rs)
+                cols[3].append(cnt)
+                cols[4].append(a + a0)
+                cols[5].append(np.full(len(a), ph[a0], np.int64))
+        ready_s, chan, nbytes, count, start, phase = (np.concatenate(x) for x in cols)
         nrm = len(rm_ready)
         is_rm = np.zeros(len(ready_s), bool)
         is_rm[:nrm] = True
@@ -174,6 +206,7 @@ class MannaNode:
         order = np.lexsort((np.arange(len(ready_s)), chan, ~is_rm, ready_s))
         tab = MessageTable(np.arange(len(order), dtype=np.int64), chan[order], is_rm[order],
                            nbytes[order], ready_s[order], count[order], start[order])
+        tab.phase = phase[order]
         pos = np.empty(len(order), np.int64)
         pos[order] = tab.seq
         tab.rm_maps = {int(pos[i]): rm_maps[i] for i in range(nrm)}
@@ -194,12 +227,20 @@ class MessageTable:
     count: np.ndarray     # int64, parameter sets or RM entries
     start: np.ndarray     # int64, first parameter set of a batch in its channel's stream
     rm_maps: dict = None  # seq -> maps of each RM block
+    phase: np.ndarray = None  # int64, RM phase of a batch (manna.rmplan), 0 for maps
+
+    def _stream(self, ci: int) -> np.ndarray:
+        sel = np.nonzero((self.channel == ci) & ~self.is_rm)[0]
+        return sel[np.argsort(self.start[sel], kind="stable")]
 
     def stream_batches(self, ci: int) -> np.ndarray:
         """(B, 3) int64 [seq, start, count] of channel ci's batches, by start."""
-        sel = np.nonzero((self.channel == ci) & ~self.is_rm)[0]
-        sel = sel[np.argsort(self.start[sel], kind="stable")]
+        sel = self._stream(ci)
         return np.stack([self.seq[sel], self.start[sel], self.count[sel]], 1)
+
+    def stream_phases(self, ci: int) -> np.ndarray:
+        """(B,) int64 RM phase of channel ci's batches, by start."""
+        return self.phase[self._stream(ci)]
 
 
 def batches(r: np.ndarray, size: int, timeout: float):

@@ -69,8 +69,11 @@ def shade_values(method: ShadingMethod, tris: Triangles, lighting: Lighting, loc
 
 
 def node_frame(mesh, cfg: dict, lighting: Lighting, model, view, proj, face_index=None,
-               rm_index: int = 0) -> NodeOutput:
-    """Geometry and setup of (a part of) the mesh for one channel."""
+               rm_index: int = 0, hue: float | None = None, saturation: float | None = None,
+               transparency: float = 0.0) -> NodeOutput:
+    """Geometry and setup of (a part of) the mesh for one channel; hue,
+    saturation: an object's own (default the [scene] ones); transparency
+    0..1 goes into the parameter set's transparency byte."""
     d, v = cfg["display"], cfg["visa"]
     w, h = int(d["width"]), int(d["height"])
     method = METHODS[v["shading"]]
@@ -89,10 +92,11 @@ def node_frame(mesh, cfg: dict, lighting: Lighting, model, view, proj, face_inde
     shade = shade_values(method, tris, lighting, local_viewer)
     _setup = fast_setup if FAST else setup
     packed, keep, sst = _setup(win, shade, width=w, height=h, mode=method.name,
-                              hue_deg=float(cfg["scene"]["hue"]),
-                              saturation=float(cfg["scene"]["saturation"]),
+                              hue_deg=float(cfg["scene"]["hue"] if hue is None else hue),
+                              saturation=float(cfg["scene"]["saturation"] if saturation is None
+                                               else saturation),
                               coloured=lighting.coloured, rm_index=rm_index,
-                              layout=v["paramset_layout"])
+                              layout=v["paramset_layout"], transp=transp_byte(transparency))
     st.update(sst)
     st["parameter_sets"] = int(len(packed))
     st["pset_source"] = tris.source[keep]    # mesh face of each parameter set
@@ -107,6 +111,55 @@ def node_frame(mesh, cfg: dict, lighting: Lighting, model, view, proj, face_inde
         st.update(sub)
         fold_to_parents(st, parent, face_index0, len(mesh0.faces), v["paramset_layout"])
     return NodeOutput(packed, side, st, tris.normal[keep])
+
+
+def transp_byte(transparency: float) -> int:
+    """The parameter set's transparency byte: 0 opaque .. 255 invisible."""
+    return int(round(min(max(float(transparency), 0.0), 1.0) * 255))
+
+
+#: per-face stats of node_frame (concatenated when parts are merged)
+_PER_FACE = ("fate",)
+#: stats merged by maximum, not sum
+_MAX_STATS = ("subdiv_levels", "subdiv_capped", "ext_record_bytes")
+
+
+def merge_outputs(outs, n_faces, record: int) -> NodeOutput:
+    """One NodeOutput of consecutive parts (objects) of a face list:
+    outs[i] is part i's output or None (culled as a whole: its faces get
+    fate 2, outside, and count as object_culled); n_faces[i] its faces.
+    Parameter sets in part order; pset_source and fate index the
+    concatenated faces; record: bytes per row when no part has any."""
+    live = [o for o in outs if o is not None]
+    if len(live) == 1 and len(outs) == 1:
+        return live[0]
+    off = np.concatenate([[0], np.cumsum(n_faces)]).astype(np.int64)
+    rec = live[0].packed.shape[1] if live else record
+    packed = [o.packed for o in live]
+    side = None
+    if live and live[0].side is not None:
+        side = np.concatenate([o.side for o in live])
+    normals = [o.normals for o in live if o.normals is not None]
+    st: dict = {"object_culled": 0}
+    src, fate = [], []
+    for i, o in enumerate(outs):
+        if o is None:
+            fate.append(np.full(int(n_faces[i]), 2, np.int8))
+            st["object_culled"] += int(n_faces[i])
+            continue
+        for k, v in o.stats.items():
+            if k == "pset_source":
+                src.append(np.asarray(v, np.int64) + off[i])
+            elif k in _PER_FACE:
+                fate.append(np.asarray(v))
+            elif isinstance(v, (int, float, np.integer, np.floating)) and not isinstance(v, bool):
+                st[k] = max(st.get(k, 0), v) if k in _MAX_STATS else st.get(k, 0) + v
+    st["pset_source"] = np.concatenate(src) if src else np.zeros(0, np.int64)
+    st["fate"] = np.concatenate(fate) if fate else np.zeros(0, np.int8)
+    st["parameter_sets"] = int(len(st["pset_source"]))
+    packed = np.concatenate(packed) if packed else np.zeros((0, rec), np.uint8)
+    return NodeOutput(packed, side, st,
+                      np.concatenate(normals) if normals else np.zeros((0, 3, 3)))
 
 
 class RMCache:

@@ -21,12 +21,14 @@ from visa import fixedpoint as fx
 class Lighting:
     """Eye-space lights and the material, as every shader sees them."""
 
-    def __init__(self, cfg: dict, view: np.ndarray):
-        mat = cfg["scene"]["material"]
+    def __init__(self, cfg: dict, view: np.ndarray, material: dict | None = None, lights=None):
+        """material, lights: an object's own (manna.objects); default the
+        [scene] material and lights."""
+        mat = cfg["scene"]["material"] if material is None else material
         self.ka, self.kd, self.ks = float(mat["ka"]), float(mat["kd"]), float(mat["ks"])
         self.shininess = float(mat["shininess"])
         dirs, cols = [], []
-        for lt in cfg["scene"]["lights"]:
+        for lt in (cfg["scene"]["lights"] if lights is None else lights):
             d = view[:3, :3] @ np.asarray(lt["direction"], np.float64)
             dirs.append(d / np.linalg.norm(d))
             cols.append(np.asarray(lt.get("color", [1.0, 1.0, 1.0]), np.float64))

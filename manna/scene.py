@@ -1,11 +1,13 @@
-"""The scene as configured, per frame: the ``[scene]`` section's mesh (a
-file or a built-in shape) and its model matrix (``scene.transform``, then
-the spin of ``scene.spin_deg_per_frame`` about the camera's up axis)."""
+"""The single-mesh form of the scene, per frame: the ``[scene]`` section's
+mesh (a file or a built-in shape) and its model matrix (``scene.transform``,
+then the spin of ``scene.spin_deg_per_frame`` about the camera's up axis).
+Several objects: manna.objects."""
 from __future__ import annotations
 
 import numpy as np
 
 from .camera import look_at, perspective, rotation_about
+from .camerapath import camera_at
 from .mesh.load import load_mesh
 from .mesh.shapes import BUILTIN_SCENES, make_builtin
 
@@ -14,7 +16,7 @@ def calibration_camera(cfg: dict):
     """(view, projection) of the configured camera, before any stereo or
     look-around offset: what built-in scenes are sized for."""
     cam, d = cfg["camera"], cfg["display"]
-    return (look_at(cam["eye"], cam["target"], cam["up"]),
+    return (look_at(*camera_at(cfg, 0)),
             perspective(cam["fov_y"], d["width"] / d["height"], cam["near"], cam["far"]))
 
 

@@ -90,7 +90,7 @@ def screen_plane(xs, ys, f):
 
 def setup(win: np.ndarray, shade: np.ndarray, *, width: int, height: int,
           mode: str, hue_deg: float, saturation: float, rm_index: int = 0,
-          coloured: bool = False, buffer_half: int = 0, layout: str = "default"):
+          coloured: bool = False, buffer_half: int = 0, layout: str = "default", transp: int = 0):
     """Compute the parameter sets of front-facing window-space triangles.
 
     win:   (N, 3, 4) x, y (down), depth 0..1, 1/w per vertex.
@@ -199,7 +199,7 @@ def setup(win: np.ndarray, shade: np.ndarray, *, width: int, height: int,
     f["ctrl"] = np.where(long_left, ctrl | paramset.LONG_LEFT_BIT, ctrl).astype(np.int64)
     f["hue"] = np.full(n, int(round((hue_deg % 360.0) / 360.0 * 65536)) & 0xFFFF, np.int64)
     f["sat"] = np.full(n, int(round(min(max(saturation, 0.0), 1.0) * 255)), np.int64)
-    f["transp"] = np.zeros(n, np.int64)
+    f["transp"] = np.full(n, int(transp) & 0xFF, np.int64)
     stats["saturated"] = sat_count[0]
     keep = np.nonzero(ok)[0]
     f = {k: v[keep] for k, v in f.items()}

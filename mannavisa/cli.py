@@ -21,6 +21,7 @@ from .studies.accuracy import run_study
 from .studies.bandwidth import bandwidth_study, knee, parse_sweep, summary
 from .studies.paper import format_table, paper_rows
 from .system.driver import render_frames, summarize
+from .system.frames import write_animations
 from .system.run import run
 
 
@@ -33,13 +34,21 @@ def _common(p: argparse.ArgumentParser):
     p.add_argument("--force", action="store_true", help="overwrite an existing run in --out")
 
 
+def _animate(p: argparse.ArgumentParser):
+    p.add_argument("--animate", action="store_true",
+                   help="also write each channel's frames (and the anaglyph / panorama) as one "
+                        "animated PNG, animation-<channel>.png (25 frames/s)")
+
+
 def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="mannavisa", description="MANNA + VISA emulator")
     sub = ap.add_subparsers(dest="cmd", required=True)
     r = sub.add_parser("render", help="single-process pipeline: render frames of a config")
     _common(r)
+    _animate(r)
     r = sub.add_parser("run", help="distributed emulation: MANNA nodes + VISA renderers over the crossbar")
     _common(r)
+    _animate(r)
     r.add_argument("--np", type=int, default=None, help="OS processes (default: channels + 1)")
     r.add_argument("--embedded", action="store_true", help="every role in this process (in-process transport)")
     r.add_argument("--timeout", type=float, default=None, help="end the job after this many seconds")
@@ -66,6 +75,9 @@ def cmd_render(args) -> int:
         raise UserError(f"--frames: must be at least 1, got {args.frames}")
     out = prepare_out(args.out, args.force)
     images, per_frame, mesh = render_frames(cfg, args.frames, out, progress=sys.stderr.isatty())
+    if args.animate:
+        names = list(images)
+        write_animations(cfg, out, args.frames, names, len(names) == 1)
     tot = summarize(per_frame)
     stats = {"config": args.config, "frames": args.frames, "mesh": mesh.name,
              "per_frame": per_frame, "totals": tot}
@@ -101,6 +113,8 @@ def _run_and_write(cfg, args, tp) -> int:
                    progress=tp.rank == 0 and sys.stderr.isatty())
     if tp.rank == 0:
         wall = time.perf_counter() - t0
+        if args.animate:
+            write_animations(cfg, args.out, args.frames, channel_names(cfg), False)
         stats["wall_time_s"] = wall
         stats["processes"] = tp.size
         write_json(Path(args.out) / "stats.json", stats)
@@ -125,6 +139,8 @@ def cmd_run(args) -> int:
     if np_ < 1:
         raise UserError(f"--np: must be at least 1, got {np_}")
     wargs = [args.config, "--out", args.out, "--frames", str(args.frames)]
+    if args.animate:
+        wargs.append("--animate")
     for o in args.overrides:
         wargs += ["--set", o]
     rc = 1

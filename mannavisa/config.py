@@ -24,6 +24,9 @@ try:
 except ModuleNotFoundError:  # Python < 3.11
     import tomli as tomllib
 
+import numpy as np
+
+from manna import camerapath
 from mannavisa.errors import ConfigError
 from visa import shading
 
@@ -167,18 +170,58 @@ _mesh_check.text = "sphere|torus|spheres or a .obj/.ply path"  # type: ignore[at
 
 @dataclass(frozen=True)
 class Key:
-    """One config key.  kind: str|float|int|bool|vec3|mat4|tables."""
+    """One config key.  kind: str|float|int|bool|vec3|mat4|table|tables."""
     kind: str
     default: Any
     check: Callable[[Any], str | None] | None = None
     doc: str = ""
     optional: bool = False       # None allowed (means "not set")
-    items: dict | None = None    # kind "tables": schema of each entry
+    items: dict | None = None    # kind "table": its schema; "tables": schema of each entry
 
 
 LIGHT_SCHEMA: dict[str, Key] = {
     "direction": Key("vec3", REQUIRED, nonzero, "direction towards the light (world)"),
     "color": Key("vec3", [1.0, 1.0, 1.0], each(ge(0)), "light colour (RGB)"),
+}
+
+#: the lighting model's coefficients (manna.reflectance): [scene.material]
+#: and each object's material table
+MATERIAL_SCHEMA: dict[str, Key] = {
+    "ka": Key("float", 0.1, between(0, 1), "ambient coefficient"),
+    "kd": Key("float", 0.7, between(0, 1), "diffuse coefficient"),
+    "ks": Key("float", 0.5, between(0, 1), "specular coefficient"),
+    "shininess": Key("float", 32.0, ge(0), "specular exponent"),
+}
+
+#: one keyframe of an object's transform ([[scene.objects.keys]])
+OBJECT_KEY_SCHEMA: dict[str, Key] = {
+    "frame": Key("int", REQUIRED, between(0, 1_000_000), "frame of the key (strictly increasing)"),
+    "transform": Key("mat4", REQUIRED, None, "model matrix at that frame, 4x4 row-major"),
+}
+
+#: one object of [[scene.objects]] (manna.objects)
+OBJECT_SCHEMA: dict[str, Key] = {
+    "mesh": Key("str", REQUIRED, _mesh_check, "built-in mesh or .obj/.ply path"),
+    "transform": Key("mat4", None, None, "model matrix, 4x4 row-major (before the keys)", optional=True),
+    "hue": Key("float", 30.0, None, "object hue, degrees (mod 360)"),
+    "saturation": Key("float", 0.8, between(0, 1), "object colour saturation"),
+    "material": Key("table", {k: v.default for k, v in MATERIAL_SCHEMA.items()}, None,
+                    "the object's material (ka, kd, ks, shininess)", items=MATERIAL_SCHEMA),
+    "transparency": Key("float", 0.0, between(0, 1), "0 opaque .. 1 invisible (screen door, visa.screendoor)"),
+    "spin_deg_per_frame": Key("float", 0.0, None, "rotation in place per frame, degrees"),
+    "spin_axis": Key("vec3", [0.0, 1.0, 0.0], nonzero, "spin axis (world), through the object's origin"),
+    "keys": Key("tables", [], at_most(10_000), "keyframed transforms ([[scene.objects.keys]])",
+                items=OBJECT_KEY_SCHEMA),
+    "lights": Key("tables", None, at_most(8), "the object's own lights (default: scene.lights)",
+                  optional=True, items=LIGHT_SCHEMA),
+}
+
+#: one key of the camera path ([[camera.keys]], manna.camerapath)
+CAMERA_KEY_SCHEMA: dict[str, Key] = {
+    "frame": Key("int", REQUIRED, between(0, 1_000_000), "frame of the key (strictly increasing)"),
+    "eye": Key("vec3", REQUIRED, None, "eye position at that frame"),
+    "target": Key("vec3", REQUIRED, None, "point looked at"),
+    "up": Key("vec3", [0.0, 1.0, 0.0], nonzero, "up vector"),
 }
 
 SHADINGS = shading.NAMES
@@ -190,19 +233,22 @@ SCHEMA: dict[str, Key] = {
     "scene.transform": Key("mat4", None, None, "model matrix, 4x4 row-major", optional=True),
     "scene.spin_deg_per_frame": Key("float", 0.0, None, "rotation about y per frame, degrees"),
     "scene.polygon_pixels": Key("float", 15.0, gt(0), "mean on-screen polygon size, built-in scenes"),
-    "scene.material.ka": Key("float", 0.1, between(0, 1), "ambient coefficient"),
-    "scene.material.kd": Key("float", 0.7, between(0, 1), "diffuse coefficient"),
-    "scene.material.ks": Key("float", 0.5, between(0, 1), "specular coefficient"),
-    "scene.material.shininess": Key("float", 32.0, ge(0), "specular exponent"),
+    **{f"scene.material.{k}": v for k, v in MATERIAL_SCHEMA.items()},
     "scene.lights": Key("tables", [{"direction": [1.0, 1.0, 1.0], "color": [1.0, 1.0, 1.0]}],
                         at_most(8), "directional lights ([[scene.lights]]; [] = ambient only)",
                         items=LIGHT_SCHEMA),
+    "scene.objects": Key("tables", [], at_most(256),
+                         "objects ([[scene.objects]]); when given, replace scene.mesh and its keys",
+                         items=OBJECT_SCHEMA),
     "camera.eye": Key("vec3", [0.0, 0.0, 3.0], None, "eye position"),
     "camera.target": Key("vec3", [0.0, 0.0, 0.0], None, "point looked at"),
     "camera.up": Key("vec3", [0.0, 1.0, 0.0], nonzero, "up vector"),
     "camera.fov_y": Key("float", 45.0, strictly_between(0, 180), "vertical field of view, degrees"),
     "camera.near": Key("float", 0.1, gt(0), "near plane distance"),
     "camera.far": Key("float", 100.0, gt(0), "far plane distance (> near)"),
+    "camera.keys": Key("tables", [], at_most(10_000),
+                       "camera path ([[camera.keys]]): frame, eye, target, up; replaces eye/target/up",
+                       items=CAMERA_KEY_SCHEMA),
     "display.width": Key("int", 1280, between(1, 8192), "frame width, pixels"),
     "display.height": Key("int", 1024, between(1, 8192), "frame height, pixels"),
     "display.background": Key("vec3", [0.0, 0.0, 0.0], each(between(0, 1)), "background RGB"),
@@ -254,23 +300,93 @@ def _sections(schema: dict[str, Key]) -> set[str]:
 
 # --- cross-key checks: fn(cfg, explicit) -> None | (keys, message) -----------
 
+def _view_problem(eye, target, up, names=("camera.eye", "camera.target", "camera.up")):
+    """The reason eye, target, up make no camera (look_at), or None."""
+    d = [t - e for t, e in zip(target, eye)]
+    nd = math.hypot(*d)
+    if eye == target or not nd > 0.0 or not math.isfinite(nd):
+        return (f"{names[0]} and {names[1]} must differ, got {_fmt(list(eye))} and {_fmt(list(target))}")
+    f = [x / nd for x in d]
+    s = math.hypot(f[1] * up[2] - f[2] * up[1], f[2] * up[0] - f[0] * up[2], f[0] * up[1] - f[1] * up[0])
+    if not (s > 1e-12 and s > 1e-9 * math.hypot(*up)):
+        return (f"{names[2]}: must not be parallel to the view direction "
+                f"({names[1]} - {names[0]}), got up {_fmt(list(up))}")
+    return None
+
+
 def _check_camera(cfg: dict, explicit: set[str]):
     cam = cfg["camera"]
     if not cam["far"] > cam["near"]:
         return (("camera.far", "camera.near"),
                 f"camera.far: must be greater than camera.near ({_fmt(cam['near'])}), got {_fmt(cam['far'])}")
-    eye, target, up = cam["eye"], cam["target"], cam["up"]
-    d = [t - e for t, e in zip(target, eye)]
-    nd = math.hypot(*d)
-    if eye == target or not nd > 0.0 or not math.isfinite(nd):
-        return (("camera.eye", "camera.target"),
-                f"camera.eye and camera.target must differ, got {_fmt(eye)} and {_fmt(target)}")
-    f = [x / nd for x in d]
-    s = math.hypot(f[1] * up[2] - f[2] * up[1], f[2] * up[0] - f[0] * up[2], f[0] * up[1] - f[1] * up[0])
-    if not (s > 1e-12 and s > 1e-9 * math.hypot(*up)):
-        return (("camera.up", "camera.eye", "camera.target"),
-                f"camera.up: must not be parallel to the view direction "
-                f"(camera.target - camera.eye), got up {_fmt(up)}")
+    bad = _view_problem(cam["eye"], cam["target"], cam["up"])
+    if bad:
+        return (("camera.up", "camera.eye", "camera.target"), bad)
+    return None
+
+
+def _increasing(keys, path: str):
+    """Key frames strictly increasing: the message naming the first that
+    is not, or None."""
+    for i in range(1, len(keys)):
+        a, b = keys[i - 1]["frame"], keys[i]["frame"]
+        if b <= a:
+            how = "repeats" if b == a else "comes before"
+            return (f"{path}[{i}].frame: {how} {path}[{i - 1}].frame ({a}); "
+                    f"keys must have strictly increasing frames, got {b}")
+    return None
+
+
+def _check_camera_keys(cfg: dict, explicit: set[str]):
+    keys = cfg["camera"]["keys"]
+    if not keys:
+        return None
+    for k in ("camera.eye", "camera.target", "camera.up"):
+        if k in explicit:
+            return ((k, "camera.keys"), f"{k}: not used with [[camera.keys]] (each key gives "
+                                        "its eye, target and up)")
+    bad = _increasing(keys, "camera.keys")
+    if bad:
+        return (("camera.keys",), bad)
+    for i, k in enumerate(keys):
+        p = f"camera.keys[{i}]"
+        bad = _view_problem(k["eye"], k["target"], k["up"], (f"{p}.eye", f"{p}.target", f"{p}.up"))
+        if bad:
+            return (("camera.keys",), bad)
+    # every frame between the first and the last key must give a camera
+    frames, vals = camerapath.key_arrays(keys)
+    f = np.arange(int(frames[0]), int(frames[-1]) + 1)
+    v = camerapath.interpolate(frames, vals, f)
+    d = v[:, 1] - v[:, 0]
+    nd = np.linalg.norm(d, axis=1)
+    s = np.linalg.norm(np.cross(d / np.where(nd > 0, nd, 1.0)[:, None], v[:, 2]), axis=1)
+    ok = (nd > 1e-12) & (s > 1e-9)
+    if not ok.all():
+        j = int(np.argmin(ok))
+        i = int(np.searchsorted(frames, f[j], side="right")) - 1
+        return (("camera.keys",), f"camera.keys[{i}]..[{i + 1}]: the path between them passes through "
+                                  f"its target or looks along up at frame {int(f[j])}")
+    return None
+
+
+#: [scene] keys of the single-mesh form, which [[scene.objects]] replaces
+SINGLE_MESH_KEYS = ("scene.mesh", "scene.hue", "scene.saturation", "scene.transform",
+                    "scene.spin_deg_per_frame", "scene.material.ka", "scene.material.kd",
+                    "scene.material.ks", "scene.material.shininess")
+
+
+def _check_objects(cfg: dict, explicit: set[str]):
+    objs = cfg["scene"]["objects"]
+    if not objs:
+        return None
+    for k in SINGLE_MESH_KEYS:
+        if k in explicit:
+            return ((k, "scene.objects"), f"{k}: not used with [[scene.objects]] (give each object "
+                                          f"its own {k.split('.', 1)[1]})")
+    for i, o in enumerate(objs):
+        bad = _increasing(o["keys"], f"scene.objects[{i}].keys")
+        if bad:
+            return (("scene.objects",), bad)
     return None
 
 
@@ -293,7 +409,8 @@ def _check_channels(cfg: dict, explicit: set[str]):
     return None
 
 
-CHECKS: list[Callable[[dict, set[str]], Any]] = [_check_camera, _check_channels]
+CHECKS: list[Callable[[dict, set[str]], Any]] = [_check_camera, _check_camera_keys, _check_objects,
+                                                  _check_channels]
 
 
 # --- coercion -----------------------------------------------------------------
@@ -356,6 +473,8 @@ def _coerce(key: Key, v: Any, path: str, where: str) -> Any:
             if key.check is not None and (msg := key.check(v)):
                 raise _Bad(msg)
             return [_table_item(key.items or {}, x, f"{path}[{i}]", where) for i, x in enumerate(v)]
+        elif k == "table":
+            return _table_item(key.items or {}, v, path, where)
         else:
             raise AssertionError(f"bad schema kind {k!r} for {path}")
         if key.check is not None and (msg := key.check(out)):
@@ -469,6 +588,12 @@ def _build(raw: dict, source: str, overrides: Iterable[str] | None,
     if "scene.mesh" in flat:
         scene["mesh"] = _resolve_mesh(scene["mesh"], base_dir,
                                       flat["scene.mesh"][1].startswith("--set "))
+    if "scene.objects" in flat:
+        cli = flat["scene.objects"][1].startswith("--set ")
+        for o in scene["objects"]:
+            h = o["hue"] % 360.0
+            o["hue"] = 0.0 if h >= 360.0 else h
+            o["mesh"] = _resolve_mesh(o["mesh"], base_dir, cli)
 
     explicit = set(flat)
     for check in CHECKS:
@@ -597,6 +722,21 @@ def dump_toml(d: dict) -> str:
 
 def dump_config(cfg: dict) -> str:
     """TOML text of a resolved config; load_config of it gives cfg back."""
+    cfg = copy.deepcopy(cfg)
+    # keys the objects / the camera path replace hold their defaults, which
+    # may not be given next to them: leave them out
+    if cfg["scene"].get("objects"):
+        for k in SINGLE_MESH_KEYS:
+            node = cfg
+            *secs, leaf = k.split(".")
+            for sec in secs:
+                node = node[sec]
+            node.pop(leaf, None)
+        if not cfg["scene"]["material"]:
+            del cfg["scene"]["material"]
+    if cfg["camera"].get("keys"):
+        for k in ("eye", "target", "up"):
+            cfg["camera"].pop(k, None)
     return "# mannavisa resolved configuration\n" + dump_toml(cfg)
 
 

@@ -2,6 +2,7 @@
 rename, so a reader never sees a half-written PNG or JSON."""
 from __future__ import annotations
 
+import io
 import json
 import os
 import struct
@@ -11,6 +12,7 @@ import zlib
 from pathlib import Path
 
 import numpy as np
+from PIL import Image
 
 
 # Temporary files of writes in progress. A process that must end at once
@@ -93,3 +95,19 @@ def write_json(path, obj):
 
 def write_text(path, text: str):
     atomic_write(path, lambda f: f.write(text.encode()))
+
+
+#: frame time of an animated PNG (--animate): 25 frames per second
+ANIMATION_FRAME_MS = 40
+
+
+def write_apng(path, images, frame_ms: int = ANIMATION_FRAME_MS):
+    """One animated PNG (APNG, Pillow) of the images, looping."""
+    ims = [Image.fromarray(np.ascontiguousarray(a, np.uint8), "RGB") for a in images]
+    if not ims:
+        raise ValueError("an animation needs at least one image")
+    buf = io.BytesIO()
+    ims[0].save(buf, format="PNG", save_all=True, append_images=ims[1:], duration=frame_ms, loop=0,
+                compress_level=1)
+    data = buf.getvalue()
+    atomic_write(path, lambda f: f.write(data))

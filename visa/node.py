@@ -12,6 +12,7 @@ from __future__ import annotations
 import numpy as np
 
 from . import paramset
+from .errors import ParamsetError
 from .renderer import PS, VisaRenderer
 
 
@@ -49,10 +50,21 @@ class VisaNode:
         return self.frame_arrays(arr, is_rm, ref, start, count, streams, maps, next_slot)
 
     def frame_arrays(self, arrival, is_rm, stream, start, count, streams, maps,
-                     next_slot: int = 3) -> dict:
+                     next_slot: int = 3, phase=None, rm_order=None, loads=None, n_phases: int = 1,
+                     regs=None) -> dict:
         """frame() with the deliveries as columns: arrival (s), is_rm, and
         for a batch its stream (index into streams), start and count; maps:
-        {delivery index: RM maps}."""
+        {delivery index: RM maps}.
+
+        Without loads, every RM block goes to next_slot, for the next frame.
+        With loads (manna.rmplan): the RM blocks in their node's send order
+        (rm_order: {delivery index: place}) are loads[place] = (slot,
+        phase, maps); phase -1 loads are for the next frame (into the bank
+        not in use) and interleave with the batches in arrival order;
+        phase p loads are made before the batches of phase p (phase: per
+        delivery), and a phase's batches wait, in the input FIFO, until
+        the previous phase's are drawn and its maps loaded.  regs: {phase:
+        [(slot, lighting)]}, the lighting registers of modes 2-4 per slot."""
         r = self.r
         self.r.fb.clear_back()                                  # r.begin_frame()
         r.t = 0
@@ -62,27 +74,65 @@ class VisaNode:
         a_ps = np.rint(arrival / PS).astype(np.int64)       # == int(round(arrival / PS))
         busy = 0
         src = _Sources(streams)
-        # runs of batches between reflectance-map loads
-        rm_pos = np.nonzero(is_rm[order])[0].tolist()
-        bounds = [-1, *rm_pos, len(order)]
-        for j in range(len(bounds) - 1):
-            seg = order[bounds[j] + 1:bounds[j + 1]]
-            if len(seg):
-                busy += self._render(src, stream[seg], start[seg], count[seg], a_ps[seg])
-            if j < len(bounds) - 2:
-                i = int(order[bounds[j + 1]])
-                a = int(a_ps[i])
-                if r.t < a:
-                    r.t = a
-                m = maps[i]
-                r.load_rm(next_slot, m)   # for the next frame
-                dt = int(m.size) * r.t_pix
-                r.t += dt
-                busy += dt
+        n = len(arrival)
+        ph = np.zeros(n, np.int64) if phase is None else np.asarray(phase, np.int64)
+        slot = np.full(n, next_slot, np.int64)
+        lph = np.full(n, -1, np.int64)              # an RM block's phase (-1: next frame)
+        rm_i = np.nonzero(is_rm)[0]
+        if loads is not None:
+            if rm_order is None:
+                rm_order = {int(i): k for k, i in enumerate(rm_i)}
+            if len(rm_i) != len(loads):
+                raise ParamsetError(f"{len(rm_i)} reflectance-map blocks arrived, "
+                                    f"{len(loads)} planned")
+            for i in rm_i:
+                sl, lp, k = loads[rm_order[int(i)]]
+                if maps[int(i)].shape[0] != k:
+                    raise ParamsetError(f"reflectance-map block of {maps[int(i)].shape[0]} maps "
+                                        f"for {k} slots")
+                slot[i], lph[i] = sl, lp
+        n_loaded = 0
+        n_reloaded = 0
+
+        def load(i):
+            nonlocal busy, n_loaded, n_reloaded
+            a = int(a_ps[i])
+            if r.t < a:
+                r.t = a
+            m = maps[int(i)]
+            r.load_rm(int(slot[i]), m)
+            dt = int(m.size) * r.t_pix                  # one RM word per clock
+            r.t += dt
+            busy += dt
+            n_loaded += int(m.shape[0])
+            if lph[i] > 0:
+                n_reloaded += int(m.shape[0])
+
+        for p in range(max(int(n_phases), 1)):
+            if p > 0 or loads is not None:
+                own = [int(i) for i in rm_i if lph[i] == p]
+                for i in sorted(own, key=lambda i: rm_order[i]):
+                    load(i)
+            for sl, lt in (regs or {}).get(p, []):
+                r.set_slot_lighting(sl, lt)
+            sel = order[(is_rm[order] & (lph[order] == -1) & (p == 0))
+                        | (~is_rm[order] & (ph[order] == p))]
+            # runs of batches between the next frame's reflectance-map loads
+            rm_pos = np.nonzero(is_rm[sel])[0].tolist()
+            bounds = [-1, *rm_pos, len(sel)]
+            for j in range(len(bounds) - 1):
+                seg = sel[bounds[j] + 1:bounds[j + 1]]
+                if len(seg):
+                    busy += self._render(src, stream[seg], start[seg], count[seg], a_ps[seg])
+                if j < len(bounds) - 2:
+                    load(int(sel[bounds[j + 1]]))
         st = r.end_frame()
         busy += st["fcm_init_entries"] * r.t_pix
         st["end_s"] = r.t * PS
         st["busy_s"] = busy * PS
+        st["rm_loads"] = n_loaded
+        st["rm_reloads"] = n_reloaded
+        st["rm_phases"] = max(int(n_phases), 1)
         self.busy += busy * PS
         self.stall += st["fb_stall_s"]
         return st

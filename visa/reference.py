@@ -31,6 +31,7 @@ from . import paramset as ps
 from .framebuffer import BANKS, FrameBuffer, bank_of
 from .hls import table_row
 from .normal_shader import atan_table, normal_initializer, rm_address
+from .screendoor import level, screened
 from .scanline import pixel_coordinate_calculator, scanline_initializer
 from .shading import MODE_GOURAUD, MODE_PHONG, MODE_RM
 from .zfilter import ZFilter
@@ -42,7 +43,7 @@ PS = 1e-12
 GOURAUD_SHIFT = fx.N_FRAC_BITS - fx.RM_BITS
 
 COUNTER_KEYS = ("parameter_sets", "scanlines", "pixels_generated", "pixels_written",
-                "pixels_hidden", "z_comparisons", "z_comparisons_skipped")
+                "pixels_hidden", "pixels_screened", "z_comparisons", "z_comparisons_skipped")
 
 
 def gouraud_level(acc: int) -> int:
@@ -224,6 +225,7 @@ class ReferenceVisa:
         # The XYZ pipeline (SI -> FIFO -> PCC) and the RGB pipeline (normal
         # initializer -> shader) run side by side on the same spans.
         pcc = pixel_coordinate_calculator(p, W)
+        door = level(p["transp"])    # screen-door mask (visa.screendoor)
         for row, a, b, n_start in normal_initializer(p, scanline_initializer(p, W)):
             self.t += self.t_scan
             self.counts["scanlines"] += 1
@@ -233,7 +235,11 @@ class ReferenceVisa:
                 assert (px, py) == (x, row), "XYZ and RGB pipelines out of step"
                 self.t += self.t_pix
                 self.counts["pixels_generated"] += 1
-                if self._z_test(row * W + x, z, ztest, zwrite):
+                # a pixel the screen door removes is neither z-tested nor written
+                if door and screened(door, x, row):
+                    self.counts["pixels_screened"] += 1
+                    self.counts["pixels_hidden"] += 1
+                elif self._z_test(row * W + x, z, ztest, zwrite):
                     rgb = self._shade(mode, n, rmi, coloured, row_rgb, x, row, sd, p)
                     if rgb_write:
                         self.fb.color[half, row * W + x] = rgb

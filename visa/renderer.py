@@ -9,8 +9,8 @@ import numpy as np
 
 from . import extension, paramset
 from .errors import ParamsetError
-from .fast.kernel import (C_IDLE_PS, C_HIDDEN, C_PIXELS, C_SCANLINES, C_STALL_PS, C_TRIS, C_WRITTEN,
-                          C_ZCMP, C_ZSKIP, N_COUNTERS, render_batch)
+from .fast.kernel import (C_IDLE_PS, C_HIDDEN, C_PIXELS, C_SCANLINES, C_SCREENED, C_STALL_PS, C_TRIS,
+                          C_WRITTEN, C_ZCMP, C_ZSKIP, N_COUNTERS, render_batch)
 from .fast.normal_shader import atan_runs
 from .framebuffer import SEQUENCES, FrameBuffer
 from .hls import HLSTable
@@ -62,6 +62,10 @@ class VisaRenderer:
         self.mat = np.zeros(4)
         if lighting is not None:
             self.set_lighting(lighting)
+        # per RM slot: the lighting registers of modes 2-4 (material, eye-
+        # space lights), set when a frame has several map sets; None: one
+        # lighting for every parameter set (set_lighting)
+        self.slot_lighting = None
         self.frame = 0
         self.rm_entries_loaded = 0
 
@@ -71,6 +75,14 @@ class VisaRenderer:
         self.lights = np.ascontiguousarray(lighting.dirs)
         self.lcols = np.ascontiguousarray(lighting.colors)
         self.mat = lighting.material
+
+    def set_slot_lighting(self, slot: int, lighting):
+        """The lighting registers modes 2-4 read for parameter sets whose RM
+        index is `slot` (the RM index selects them as it selects the map)."""
+        if self.slot_lighting is None:
+            self.slot_lighting = [None] * RM_SLOTS
+        self.slot_lighting[slot] = (np.ascontiguousarray(lighting.dirs),
+                                    np.ascontiguousarray(lighting.colors), lighting.material)
 
     def load_rm(self, slot: int, maps: np.ndarray):
         """Write (C, n, n) maps into RM memories slot..slot+C-1."""
@@ -105,7 +117,36 @@ class VisaRenderer:
         if n == 0:
             return 0
         modes = paramset.mode_of(f["ctrl"])
-        coef, vdir, spec = self._extension_args(f, modes, n)
+        t0 = self.t
+        if self.slot_lighting is not None and (modes >= MODE_PHONG).any():
+            # modes 2-4 with several map sets: each run of parameter sets of
+            # one RM index with that slot's lighting registers
+            rmi = (np.asarray(f["ctrl"]) >> paramset.RM_SHIFT) & 7
+            cut = np.concatenate([[0], np.nonzero(np.diff(rmi))[0] + 1, [n]])
+            idle = 0
+            for a, b in zip(cut[:-1], cut[1:]):
+                regs = self.slot_lighting[int(rmi[a])]
+                sub = {k: v[a:b] for k, v in f.items()}
+                self._render(sub, modes[a:b], None if side is None else side[a:b],
+                             None if gate is None else gate[a:b], regs)
+                idle += self.last_idle
+            self.last_idle = idle
+        else:
+            self._render(f, modes, side, gate, None)
+        return self.t - t0
+
+    def _render(self, f, modes, side, gate, regs):
+        """One kernel call over fields f; regs: (lights, colours, material)
+        for modes 2-4, or None for the renderer's own."""
+        n = len(f["ctrl"])
+        saved = (self.lights, self.lcols, self.mat)
+        if regs is not None:
+            self.lights, self.lcols, self.mat = regs
+        try:
+            coef, vdir, spec = self._extension_args(f, modes, n)
+        finally:
+            lights, lcols, mat = self.lights, self.lcols, self.mat
+            self.lights, self.lcols, self.mat = saved
         # the FB control bit selects the drawing half: force it to the back
         ctrl = (f["ctrl"] & ~paramset.BUF_BIT) | (paramset.BUF_BIT if self.fb.back else 0)
         colour = self.hls.index(f["hue"], f["sat"])
@@ -115,22 +156,20 @@ class VisaRenderer:
             side = _NO_SIDE      # read only by phong parameter sets (mode 2), none here
         hues = f["hue"] * (360.0 / 65536.0)
         sats = f["sat"] / 255.0
-        t0 = self.t
         self.t = render_batch(
             ctrl, f["y0"], f["n1"], f["n2"], f["xref"], f["xl"], f["xr"], f["xm"],
             f["dxlu"], f["dxru"], f["dxll"], f["dxrl"], f["z"], f["dzdx"], f["dzdy"],
             np.ascontiguousarray(f["n"]), np.ascontiguousarray(f["dndx"]), np.ascontiguousarray(f["dndy"]),
             colour, self.width, self.height, self.zf.zmem, self.zf.fcm, self.zf.fc, self.fb.color,
             self.rms, self.atan_tab, self.rm_size, self.atan_bits, self.hls.array,
-            np.ascontiguousarray(side, np.float64), self.lights, self.lcols, self.mat,
+            np.ascontiguousarray(side, np.float64), lights, lcols, mat,
             self.local_viewer, hues, sats, coef, vdir, spec,
             self.bank_plain, self.t_tri, self.t_scan, self.t_pix, self.t_fbw, self.t_bank,
             self.bank_ring, self.bank_head, self.bank_last, self.t, self.counters, self.rm_touch,
             self.zn_k, np.full(n, -1, np.int64) if gate is None else gate,
-            self.atan_runs, self.atan_centre_hi)
+            self.atan_runs, self.atan_centre_hi, np.ascontiguousarray(f["transp"], np.int64))
         self.last_idle = int(self.counters[C_IDLE_PS])
         self.counters[C_IDLE_PS] = 0
-        return self.t - t0
 
     def _extension_args(self, f, modes, n):
         """Coefficients (fast Phong), view vectors (polar angle) and the
@@ -171,6 +210,7 @@ class VisaRenderer:
             "pixels_generated": int(c[C_PIXELS]),
             "pixels_written": int(c[C_WRITTEN]),
             "pixels_hidden": int(c[C_HIDDEN]),
+            "pixels_screened": int(c[C_SCREENED]),
             "z_comparisons": int(c[C_ZCMP]),
             "z_comparisons_skipped": int(c[C_ZSKIP]),
             "fb_stall_s": int(c[C_STALL_PS]) * PS,

@@ -342,7 +342,7 @@ def win_in_range(win):
 
 
 def fast_setup(win, shade, *, width, height, mode, hue_deg, saturation, rm_index=0,
-               coloured=False, buffer_half=0, layout="default"):
+               coloured=False, buffer_half=0, layout="default", transp=0):
     """Drop-in for manna.setup.setup (same outputs)."""
     n = win.shape[0]
     stats = {"degenerate": 0, "saturated": 0, "empty": 0, "normal_rescaled": 0}
@@ -354,7 +354,7 @@ def fast_setup(win, shade, *, width, height, mode, hue_deg, saturation, rm_index
         # could wrap; the numpy setup computes those edges exactly
         return setup(win, shade, width=width, height=height, mode=mode, hue_deg=hue_deg,
                      saturation=saturation, rm_index=rm_index, coloured=coloured,
-                     buffer_half=buffer_half, layout=layout)
+                     buffer_half=buffer_half, layout=layout, transp=transp)
     shade = np.ascontiguousarray(shade, np.float64)
     cnt = np.zeros(5, np.int64)
     ctrl = (METHODS[mode].mode | (rm_index << paramset.RM_SHIFT) | paramset.ZTEST_BIT
@@ -374,6 +374,12 @@ def fast_setup(win, shade, *, width, height, mode, hue_deg, saturation, rm_index
         if _BIG_ENDIAN:
             rec32.byteswap(inplace=True)
         rec = rec32.view(np.uint8)
+        transp = int(transp) & 0xFF
+        if transp and m:
+            # byte 11 (the high byte of 16-bit word 5): the kernel wrote 0
+            rec[:, 11] = transp
+            cs = rec.view(np.uint16)[:, 1]
+            cs += np.uint16(transp << 8)        # mod 2^16, as the checksum
         out = None
     else:
         out = np.empty((n, NCOL), np.int64)      # setup_kernel writes every row
@@ -397,5 +403,5 @@ def fast_setup(win, shade, *, width, height, mode, hue_deg, saturation, rm_index
          "z": o[:, F_Z], "dzdx": o[:, F_DZDX], "dzdy": o[:, F_DZDY],
          "n": o[:, F_N:F_N + 3], "dndx": o[:, F_N + 3:F_N + 6], "dndy": o[:, F_N + 6:F_N + 9],
          "hue": np.full(m, hue16, np.int64), "sat": np.full(m, sat8, np.int64),
-         "transp": np.zeros(m, np.int64)}
+         "transp": np.full(m, int(transp) & 0xFF, np.int64)}
     return paramset.pack(f, layout), keep, stats

@@ -12,7 +12,8 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
-from manna.pipeline import NodeOutput, node_frame
+from manna.objects import parts_frame, pset_phases
+from manna.pipeline import NodeOutput
 from manna.reflectance import lazy_entries, reflectance_maps
 from visa.renderer import PS, VisaRenderer
 from visa.shading import METHODS
@@ -47,44 +48,89 @@ class FrameDriver:
     lazy: compute only the map cells a frame's triangles can address
         (None: visa.rm_lazy, for the reflectance-map method only).
     coverage: also return each frame's written-pixel mask.
+
+    Reflectance maps follow the plan of manna.rmplan: the loads a frame
+    needs before it starts (double-buffered, or frame 0's) are made at its
+    start and not charged (the VISA wrote them while the previous frame
+    was shown); loads between material batches (phases) and a phased
+    frame's first loads are charged in VISA time, one entry per clock.
     """
 
     def __init__(self, cfg: dict, mesh=None, channels: int | None = None, rm: str = "always",
                  lazy: bool | None = None, coverage: bool = False):
         self.cfg = cfg
-        self.scene = RunScene(cfg, mesh)
-        self.mesh = self.scene.mesh
-        self.chans = self.scene.chans[:channels]
-        self.visas = {c.name: VisaRenderer(cfg, self.scene.lightings[c.name]) for c in self.chans}
-        self.rmc = self.scene.rm_caches()
         method = METHODS[cfg["visa"]["shading"]]
         self.load_maps = rm == "always" or method.uses_rm
         self.lazy = bool(cfg["visa"]["rm_lazy"] if lazy is None else lazy) and method.uses_rm
+        # a lazy map is computed (and loaded) every frame
+        self.scene = RunScene(cfg, mesh, every_frame=True if self.lazy else None)
+        self.mesh = self.scene.mesh
+        self.chans = self.scene.chans[:channels]
+        self.visas = {c.name: VisaRenderer(cfg, self.scene.lightings[c.name]) for c in self.chans}
+        objs = self.scene.objects
+        self.parts = [(i, objs.objects[i].mesh) for i in objs.order]
         self.coverage = coverage
 
     def frame(self, f: int) -> list[ChannelFrame]:
-        model = self.scene.model(f)
-        return [self._channel(c, model) for c in self.chans]
+        fs = self.scene.state(f)
+        return [self._channel(c, fs) for c in self.chans]
 
-    def _channel(self, c, model) -> ChannelFrame:
+    def _channel(self, c, fs) -> ChannelFrame:
         t0 = time.perf_counter()
-        lt = self.scene.lightings[c.name]
+        objs = self.scene.objects
+        ch, plan = fs.chan(c.name), fs.plans[c.name]
         vr = self.visas[c.name]
         vr.begin_frame()
-        out = node_frame(self.mesh, self.cfg, lt, model, c.view, c.proj)
+        if objs.n_sets == 1:
+            vr.set_lighting(ch.lightings[0])       # follows the camera (path)
+        out, counts = parts_frame(self.parts, objs, self.cfg, ch, fs.models)
+        phase = pset_phases(self.parts, objs, ch, counts)
         computed = 0
+        loads = {"early": 0, "reload": 0, "all": 0}
+        lazy_maps = {}
         if self.lazy:
-            # lazy map: only the cells this frame's triangles can address
-            # (the normals of what was set up), computed every frame
-            mask = lazy_entries(out.normals, vr.rm_size)
-            maps = reflectance_maps(lt, vr.rm_size, entries=mask)
-            computed = int(mask.sum()) * maps.shape[0]
-            vr.load_rm(0, maps)
-        elif self.load_maps:
-            maps, computed = self.rmc[c.name].update(lt)
-            if computed:
-                vr.load_rm(0, maps)
-        vr.render(out.packed, out.side)
+            # lazy maps: only the cells this frame's triangles of each set
+            # can address (the normals of what was set up), every frame
+            sid_of = np.repeat(np.array([objs.set_of[i] for i, _ in self.parts], np.int64), counts)
+            for sid in ch.slot:
+                mask = lazy_entries(out.normals[sid_of == sid], vr.rm_size)
+                lazy_maps[sid] = reflectance_maps(ch.lightings[sid], vr.rm_size, entries=mask)
+                computed += int(mask.sum()) * lazy_maps[sid].shape[0]
+
+        def load(ld, charge: bool):
+            nonlocal computed
+            if not self.load_maps:
+                return
+            if self.lazy:
+                maps = lazy_maps[ld.set_id]
+            else:
+                maps, new = self.scene.maps(c.name, ld, fs.frame)
+                computed += int(maps.size) if new else 0
+            vr.load_rm(ld.slot, maps)
+            loads["all"] += ld.k
+            if charge:
+                vr.t += int(maps.size) * vr.t_pix      # one RM word per clock
+                loads["reload"] += ld.k if ld.phase > 0 else 0
+
+        for ld in plan.early:
+            load(ld, False)
+        m = len(out.packed)
+        cut = np.concatenate([[0], np.nonzero(np.diff(phase))[0] + 1, [m]]) if m else np.zeros(1, np.int64)
+        starts = {int(phase[a]): (int(a), int(b)) for a, b in zip(cut[:-1], cut[1:])} if m else {}
+        for p in range(plan.n_phases):
+            for ld in plan.inframe:
+                if ld.phase == p:
+                    load(ld, True)
+            if objs.n_sets > 1:
+                for sid, slot in ch.slot.items():
+                    if ch.phase[sid] == p:
+                        vr.set_slot_lighting(slot, ch.lightings[sid])
+            if p in starts:
+                a, b = starts[p]
+                if a == 0 and b == m:
+                    vr.render(out.packed, out.side)
+                else:
+                    vr.render(out.packed[a:b], None if out.side is None else out.side[a:b])
         cov = None
         if self.coverage:
             h, w = vr.height, vr.width
@@ -95,6 +141,9 @@ class FrameDriver:
                    if k not in st and isinstance(v, (int, float)) and not isinstance(v, bool)})
         st.update(vst)
         st["rm_entries_computed"] = computed
+        st["rm_loads"] = loads["all"]
+        st["rm_reloads"] = loads["reload"]
+        st["rm_phases"] = plan.n_phases
         st["visa_time_s"] = vr.t * PS
         img = vr.image().copy()
         st["wall_s"] = time.perf_counter() - t0

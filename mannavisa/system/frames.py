@@ -3,37 +3,123 @@ or distributed (system.run): the scene a run renders, its output images
 and the composite images built from the channels."""
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
+from PIL import Image
 
 from manna.channels import channels
+from manna.objects import ChannelScene, Scene, build_scene
 from manna.pipeline import RMCache
-from manna.reflectance import Lighting
-from manna.scene import calibration_camera, load_scene_mesh, model_at
+from manna.reflectance import Lighting, reflectance_maps
+from manna.rmplan import RMPlanner
+from manna.scene import calibration_camera
+
+from ..output import write_apng
 
 
 class RunScene:
-    """What a run renders: the mesh, the output channels (mono, stereo,
-    look-around) and each channel's eye-space lighting."""
+    """What a run renders: the objects (manna.objects.Scene), the output
+    channels (mono, stereo, look-around) following the camera (path), and
+    per frame and channel the eye-space lighting of every map set, the
+    objects drawn and the reflectance-map plan (manna.rmplan)."""
 
-    def __init__(self, cfg: dict, mesh=None):
+    def __init__(self, cfg: dict, mesh=None, every_frame: bool | None = None):
+        """mesh: a Scene, or the single-mesh form's mesh (None: load it);
+        every_frame: count every map as new every frame (default
+        system.rm_every_frame)."""
         self.cfg = cfg
-        if mesh is None:
+        if isinstance(mesh, Scene):
+            self.objects = mesh
+        else:
             view0, proj0 = calibration_camera(cfg)
-            mesh = load_scene_mesh(cfg, view0, proj0)
-        self.mesh = mesh
+            self.objects = build_scene(cfg, view0, proj0, mesh)
+        self.mesh = self.objects.mesh
         self.chans = channels(cfg)
         self.names = [c.name for c in self.chans]
         self.lightings = {c.name: Lighting(cfg, c.view) for c in self.chans}
+        self.rm_size = int(cfg["visa"]["rm_size"])
+        every = bool(cfg["system"]["rm_every_frame"]) if every_frame is None else every_frame
+        self.planners = {n: RMPlanner(every) for n in self.names}
+        self.every = every
+        self._states: dict[int, "FrameState"] = {}
+        self._memo: dict = {}                   # maps by key, shared by the channels
+        self._have = {n: {} for n in self.names}  # per channel: key -> last frame used
+        self.moving = bool(cfg["camera"].get("keys"))
+        # one representative object per map set
+        self.set_objects = [self.objects.objects[self.objects.set_of.index(s)]
+                            for s in range(self.objects.n_sets)]
 
     def model(self, f: int) -> np.ndarray:
-        """The model matrix of frame f."""
-        return model_at(self.cfg, f)
+        """The model matrix of frame f (the first object's)."""
+        return self.objects.objects[0].model_at(self.cfg, f)
+
+    def state(self, f: int) -> "FrameState":
+        """Frame f: the objects' model matrices, each channel's ChannelScene
+        (with its RM slots and phases) and the RM plans (manna.rmplan).
+        Frames are planned in order (a plan depends on the slots earlier
+        frames left); the last three are kept."""
+        while f not in self._states:
+            nxt = max(self._states, default=-1) + 1
+            if f < nxt:
+                raise ValueError(f"frame {f} is no longer held (frames are planned in order)")
+            self._advance(nxt)
+        return self._states[f]
+
+    def plans(self, f: int) -> dict:
+        """{channel: manna.rmplan.FramePlan} of frame f."""
+        return self.state(f).plans
+
+    def _advance(self, g: int):
+        cfg = self.cfg
+        chans = channels(cfg, g) if self.moving else self.chans
+        models = self.objects.models(cfg, g)
+        plans, out = {}, []
+        for c in chans:
+            lts = [Lighting(cfg, c.view, o.material, o.lights) for o in self.set_objects]
+            drawn = self.objects.drawn(models, c.view, c.proj)
+            sids = sorted({self.objects.set_of[i] for i in np.nonzero(drawn)[0]})
+            sets = [(s, lts[s].key(), 3 if lts[s].coloured else 1) for s in sids]
+            p = plans[c.name] = self.planners[c.name].plan(g, sets)
+            out.append(ChannelScene(c.name, c.view, c.proj, lts, drawn, dict(p.slot), dict(p.phase),
+                                    p.n_phases))
+        self._states[g] = FrameState(g, models, out, plans)
+        self._states = {k: v for k, v in self._states.items() if k >= g - 2}
+
+    def maps(self, name: str, load, frame: int):
+        """(maps, computed) of a planned load (manna.rmplan.Load) of channel
+        `name` for frame `frame`: computed when this channel has not had
+        them (same set, same lights in eye space) in the last two frames,
+        or every frame with rm_every_frame."""
+        lt = self.state(frame).chan(name).lightings[load.set_id]
+        key = (lt.key(), frame if self.every else 0)
+        have = self._have[name]
+        computed = key not in have
+        have[key] = frame
+        for k in [k for k, fr in have.items() if fr < frame - 2]:
+            del have[k]
+        if key not in self._memo:
+            self._memo = {k: v for k, v in self._memo.items()
+                          if any(k in h for h in self._have.values())}
+            self._memo[key] = reflectance_maps(lt, self.rm_size)
+        return self._memo[key], computed
 
     def rm_caches(self) -> dict:
         """A reflectance-map cache per channel (maps recomputed only when
         the lights, material or view rotation change, or every frame)."""
         v, s = self.cfg["visa"], self.cfg["system"]
         return {c.name: RMCache(int(v["rm_size"]), bool(s["rm_every_frame"])) for c in self.chans}
+
+
+class FrameState:
+    """One frame of a run: model matrices per object, ChannelScene per
+    channel, the RM plans."""
+
+    def __init__(self, frame, models, chans, plans):
+        self.frame, self.models, self.chans, self.plans = frame, models, chans, plans
+
+    def chan(self, name: str) -> ChannelScene:
+        return next(c for c in self.chans if c.name == name)
 
 
 def image_name(f: int, channel: str | None = None) -> str:
@@ -71,3 +157,40 @@ def composite(cfg: dict, names, planes: dict):
         for p in range(3):
             comp[:, i * w:(i + 1) * w, p] = planes[name][p]
     return "panorama", comp
+
+
+def write_animations(cfg: dict, out_dir, frames: int, names, single: bool) -> list[str]:
+    """--animate: each channel's frames (frame%04d[-<channel>].png in
+    out_dir) as one animated PNG, animation-<channel>.png, and the
+    composite (anaglyph, panorama) likewise, from its frame files or, where
+    a run wrote none (render), composed from the channels'.  Returns the
+    file names written."""
+    out = Path(out_dir)
+
+    def read(name, f):
+        return np.asarray(Image.open(out / image_name(f, None if single else name)).convert("RGB"))
+
+    written = []
+    for name in names:
+        fn = f"animation-{name}.png"
+        write_apng(out / fn, [read(name, f) for f in range(frames)])
+        written.append(fn)
+    need = composite_planes(cfg, names)
+    if need:
+        imgs = []
+        for f in range(frames):
+            kind = "anaglyph" if cfg["system"]["output"] == "stereo" else "panorama"
+            p = out / image_name(f, kind)
+            if p.exists():
+                imgs.append(np.asarray(Image.open(p).convert("RGB")))
+                continue
+            planes = {}
+            for name, pl in need.items():
+                img = read(name, f)
+                planes[name] = {q: img[..., q] for q in pl}
+            kind, comp = composite(cfg, names, planes)
+            imgs.append(comp)
+        fn = f"animation-{kind}.png"
+        write_apng(out / fn, imgs)
+        written.append(fn)
+    return written

@@ -61,6 +61,28 @@ def _batches(v, body):
     return True
 
 
+def _phases(v, body):
+    """(B,) int64 RM phase of each batch (manna.rmplan), 0..63."""
+    try:
+        a = wire.unpack_array(v)
+    except WireError as e:
+        return user_message(e).split(": ", 1)[-1]
+    if a.dtype != np.int64 or a.ndim != 1:
+        return f"expected an int64 vector, got {a.dtype} {a.shape}"
+    b = body.get("batches")
+    nb = None
+    if isinstance(b, dict):
+        try:
+            nb = len(wire.unpack_array(b))
+        except WireError:
+            nb = None
+    if nb is not None and len(a) != nb:
+        return f"{len(a)} phases for {nb} batches"
+    if len(a) and ((a < 0).any() or (a > 63).any() or (np.diff(a) < 0).any()):
+        return "phases out of range or decreasing"
+    return True
+
+
 def _desc_rows(v, body):
     a, err = _int_table(v, 7)
     return err or True
@@ -94,7 +116,9 @@ for _k, _s in {
     "ps_batch": {"frame": _int, "channel": _int, "node": _int, "seq": _int, "n": _int,
                  "record_size": _int, "layout": (str, _layout), "data": (bytes, _pset_len),
                  "batches": (dict, _batches),
-                 "side": ((bytes, type(None)), _side_len)},
+                 "side": ((bytes, type(None)), _side_len),
+                 # optional: only a stream whose frame reloads RM slots has it
+                 "phases": ((dict, type(None)), _phases)},
     "rm_block": {"frame": _int, "channel": _int, "node": _int, "seq": _int,
                  "n_maps": _int, "rm_size": _int, "data": (bytes, _rm_len)},
     "bundle": {"items": (list, None)},
@@ -115,18 +139,22 @@ def _split(arr, layout):
 
 
 def encode_psets(frame, channel, node, seq, data: np.ndarray, layout: str, side=None,
-              batches=None) -> bytes:
+              batches=None, phases=None) -> bytes:
     """One node's parameter sets for one channel and frame: the link
-    messages (batches: [seq, start, count]) travel in one envelope."""
+    messages (batches: [seq, start, count]) travel in one envelope;
+    phases: each batch's RM phase when the frame has several."""
     if batches is None:
         batches = [[seq, 0, int(data.shape[0])]] if data.shape[0] else []
     batches = np.asarray(batches, np.int64).reshape(-1, 3)
-    return encode_envelope("ps_batch", node, {
+    body = {
         "frame": frame, "channel": channel, "node": node, "seq": seq, "n": int(data.shape[0]),
         "batches": wire.pack_array(batches),
         "record_size": int(data.shape[1]) if data.ndim == 2 else paramset.record_size(layout),
         "layout": layout, "data": data.tobytes(),
-        "side": None if side is None else np.ascontiguousarray(side, np.float64).tobytes()})
+        "side": None if side is None else np.ascontiguousarray(side, np.float64).tobytes()}
+    if phases is not None:
+        body["phases"] = wire.pack_array(np.asarray(phases, np.int64).reshape(-1))
+    return encode_envelope("ps_batch", node, body)
 
 
 def encode_rm(frame, channel, node, seq, maps: np.ndarray) -> bytes:
@@ -150,11 +178,11 @@ class PsetStream:
     """One decoded, fully validated ps_batch envelope: its records as they
     travelled (base parameter sets and any extension records), unpacked
     to fields only where they are rendered."""
-    __slots__ = ("n", "layout", "base", "ext", "side", "batches")
+    __slots__ = ("n", "layout", "base", "ext", "side", "batches", "phases")
 
-    def __init__(self, n, layout, base, ext, side, batches):
+    def __init__(self, n, layout, base, ext, side, batches, phases=None):
         self.n, self.layout, self.base, self.ext = n, layout, base, ext
-        self.side, self.batches = side, batches
+        self.side, self.batches, self.phases = side, batches, phases
 
     def fields(self) -> dict:
         f = paramset.unpack_fast(self.base, self.layout, check=False)
@@ -197,7 +225,9 @@ def payload_of(env, sender: str, rm_size: int, layout: str):
         except ParamsetError as e:
             raise WireError(f"frame from {sender}: {e}") from None
         side = None if b["side"] is None else np.frombuffer(b["side"], np.float64).reshape(b["n"], 3, 9)
-        return "pset", PsetStream(b["n"], layout, base, ext, side, wire.unpack_array(b["batches"]))
+        ph = b.get("phases")
+        return "pset", PsetStream(b["n"], layout, base, ext, side, wire.unpack_array(b["batches"]),
+                                  None if ph is None else wire.unpack_array(ph))
     if env.kind == "rm_block":
         if b["rm_size"] != rm_size:
             raise WireError(f"frame from {sender}: RM of size {b['rm_size']}, expected {rm_size}")

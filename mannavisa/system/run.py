@@ -152,11 +152,10 @@ class Run:
         self.n_nodes = int(sysc["manna_nodes"])
         self.node_rank, self.visa_rank = placement(self.n_nodes, len(self.chans), self.size)
         ranges = split_faces(len(self.mesh.faces), self.n_nodes)
-        self.nodes = {k: MannaNode(k, ranges[k], self.mesh, cfg)
+        self.nodes = {k: MannaNode(k, ranges[k], self.mesh, cfg, self.scene.objects)
                       for k in range(self.n_nodes) if self.node_rank[k] == self.rank}
         self.visas = {c: VisaNode(c, self.chans[c].name, cfg, self.lightings[self.chans[c].name])
                       for c in range(len(self.chans)) if self.visa_rank[c] == self.rank}
-        self.rm = self.scene.rm_caches()
         self.topo = Topology.build(sysc["topology"], self.n_nodes, len(self.chans))
         self.net = NetworkModel(self.topo, float(sysc["link_bandwidth"]), float(sysc["link_latency"]))
         self.layout = cfg["visa"]["paramset_layout"]
@@ -179,15 +178,39 @@ class Run:
 
     def _startup_rm(self):
         """Maps of frame 0 are computed and loaded before the first frame
-        (start-up, not frame time): reported as startup_rm_entries."""
-        self.rm_base = {ci: 0 for ci in range(len(self.chans))}
+        (start-up, not frame time): reported as startup_rm_entries, and as
+        rm_loads of frame 0 (its first loads)."""
         self.startup_rm_entries = 0
+        self.startup_loads = {ci: 0 for ci in range(len(self.chans))}
+        fs = self.scene.state(0)
         for ci, ch in enumerate(self.chans):
-            maps, computed = self.rm[ch.name].update(self.lightings[ch.name])
-            self.startup_rm_entries += computed
-            if ci in self.visas:
-                self.visas[ci].r.load_rm(0, maps)
-                self.visas[ci].r.rm_entries_loaded = 0
+            for ld in fs.plans[ch.name].early:
+                maps, computed = self.scene.maps(ch.name, ld, 0)
+                self.startup_rm_entries += int(maps.size) if computed else 0
+                self.startup_loads[ci] += ld.k
+                if ci in self.visas:
+                    self.visas[ci].r.load_rm(ld.slot, maps)
+                    self.visas[ci].r.rm_entries_loaded = 0
+
+    def _rm_jobs(self, f: int):
+        """The maps node 0 sends during frame f, per channel in order: the
+        frame's own phased loads, then the next frame's double-buffered
+        ones (manna.rmplan), as node jobs and as the VISA's load list
+        [(slot, phase)] (phase -1: for the next frame)."""
+        jobs, loads = [], {ci: [] for ci in range(len(self.chans))}
+        todo = [(f, "inframe")]
+        if f + 1 < self.frames_total:
+            todo.append((f + 1, "early"))
+        for ci, ch in enumerate(self.chans):
+            for g, which in todo:
+                st = self.scene.state(g)
+                lts = st.chan(ch.name).lightings
+                for ld in getattr(st.plans[ch.name], which):
+                    maps, computed = self.scene.maps(ch.name, ld, g)
+                    lt = lts[ld.set_id]
+                    jobs.append((ci, maps, len(lt.dirs), (lt.key(), g), computed))
+                    loads[ci].append((ld.slot, ld.phase if which == "inframe" else -1, ld.k))
+        return jobs, loads
 
     # ------------------------------------------------------------------
     def frame(self, f: int, out_dir=None):
@@ -208,27 +231,21 @@ class Run:
     def _frame(self, f: int, out_dir=None):
         cfg = self.cfg
         _fault_hook(self.rank, f)
-        model = self.scene.model(f)
         if f == 0:
             self._startup_rm()
-        # Maps for the next frame are computed (node 0) and sent during this
-        # one into the VISA's other RM bank (it holds 8 maps: 2 x R,G,B), and
-        # switched at the frame boundary.  Same decision on every rank.
-        rm_jobs = []
-        if f + 1 < self.frames_total:
-            for ci, ch in enumerate(self.chans):
-                maps, computed = self.rm[ch.name].update(self.lightings[ch.name])
-                if computed:
-                    lt = self.lightings[ch.name]
-                    rm_jobs.append((ci, maps, len(lt.dirs), lt.key()))
-        rm_base = dict(self.rm_base)
+        fs = self.scene.state(f)
+        # Maps: a frame whose maps fit in half the RM slots has them computed
+        # (node 0) and sent during the previous frame into the VISA's other
+        # bank, switched at the frame boundary; a frame with more is sent
+        # its maps during itself, in material phases (manna.rmplan).  Same
+        # decision on every rank.
+        rm_jobs, rm_loads = self._rm_jobs(f)
         per_rank = [[] for _ in range(self.size)]
         rows = []
         ready = []
         manna_rows = []
         for k, node in sorted(self.nodes.items()):
-            t = node.frame_table(f, self.chans, self.lightings, model, rm_jobs if k == 0 else (),
-                                 rm_base=rm_base)
+            t = node.frame_table(f, fs.chans, fs.models, rm_jobs if k == 0 else ())
             # one envelope per RM block and per channel's parameter-set
             # stream; the link messages (batches) are listed inside it
             wire_len = np.zeros(len(t.seq), np.int64)
@@ -240,7 +257,9 @@ class Run:
             for ci in sorted(node.streams):
                 out = node.streams[ci]
                 bt = t.stream_batches(ci)
-                data = proto.encode_psets(f, ci, k, int(bt[0, 0]), out.packed, self.layout, out.side, bt)
+                phases = t.stream_phases(ci) if fs.chans[ci].n_phases > 1 else None
+                data = proto.encode_psets(f, ci, k, int(bt[0, 0]), out.packed, self.layout, out.side, bt,
+                                          phases)
                 per_rank[self.visa_rank[ci]].append(data)
                 wire_len[bt[0, 0]] = len(data)
             rows.append(np.stack([np.full(len(t.seq), k, np.int64), t.seq, t.channel, t.nbytes,
@@ -271,7 +290,20 @@ class Run:
             deliveries = self._deliveries(f, sched, plan)
             need = composite_planes(cfg, self.names) if (out_dir is not None and self.rank != 0) else {}
             for c, vn in sorted(self.visas.items()):
-                st = vn.frame_arrays(*deliveries[c], next_slot=3 - rm_base[c])
+                chs = fs.chans[c]
+                if self.scene.objects.n_sets == 1:
+                    vn.r.set_lighting(chs.lightings[0])       # follows the camera (path)
+                    regs = None
+                else:
+                    regs = {}
+                    for sid, slot in chs.slot.items():
+                        regs.setdefault(chs.phase[sid], []).append((slot, chs.lightings[sid]))
+                arr, is_rm, ref, start, count, streams, maps, phase, rm_order = deliveries[c]
+                st = vn.frame_arrays(arr, is_rm, ref, start, count, streams, maps, phase=phase,
+                                     rm_order=rm_order, loads=rm_loads[c], n_phases=chs.n_phases,
+                                     regs=regs)
+                if f == 0:
+                    st["rm_loads"] += self.startup_loads[c]
                 img = vn.r.image().copy()
                 self.images[self.names[c]] = img
                 if out_dir is not None:
@@ -282,8 +314,6 @@ class Run:
                     res["image"] = np.ascontiguousarray(img[..., planes]).tobytes()
                     res["planes"] = list(planes)
                 results.append(res)
-        for ci, *_ in rm_jobs:
-            self.rm_base[ci] = 3 - self.rm_base[ci]
         if self.rank != 0:
             # this rank's images of the frame are on disk before rank 0
             # hears the frame is done (complete frames only in --out)
@@ -338,7 +368,7 @@ class Run:
         count or RM maps.  A later message with the same key replaces an
         earlier one."""
         streams, maps = [], []
-        keys, kind, ref, start, count = [], [], [], [], []
+        keys, kind, ref, start, count, phase = [], [], [], [], [], []
         for r, data in enumerate(recv):
             b = decode_envelope(data, "bundle", f"rank {r}").body
             for item in b["items"]:
@@ -357,6 +387,7 @@ class Run:
                     ref.append(np.array([len(maps)], np.int64))
                     start.append(np.zeros(1, np.int64))
                     count.append(np.zeros(1, np.int64))
+                    phase.append(np.zeros(1, np.int64))
                     maps.append(body["maps"])
                 else:
                     bt = body.batches
@@ -365,6 +396,7 @@ class Run:
                     ref.append(np.full(len(bt), len(streams), np.int64))
                     start.append(bt[:, 1])
                     count.append(bt[:, 2])
+                    phase.append(np.zeros(len(bt), np.int64) if body.phases is None else body.phases)
                     streams.append(body)
         cat = (lambda x, dt: np.concatenate(x) if x else np.zeros(0, dt))
         keys = cat(keys, np.int64)
@@ -373,13 +405,14 @@ class Run:
         last = len(keys) - 1 - rev
         return {"keys": uk, "entry": last, "is_rm": cat(kind, bool), "ref": cat(ref, np.int64),
                 "start": cat(start, np.int64), "count": cat(count, np.int64),
-                "streams": streams, "maps": maps}
+                "phase": cat(phase, np.int64), "streams": streams, "maps": maps}
 
     def _deliveries(self, f, sched, plan) -> dict:
         """Per local channel: the scheduled messages in schedule order as
-        (arrival, is_rm, stream, start, count) columns, the streams and
-        {delivery index: RM maps}; every channel is checked before any
-        renders."""
+        (arrival, is_rm, stream, start, count) columns, the streams,
+        {delivery index: RM maps}, each batch's RM phase and {delivery
+        index: the RM block's place in its node's send order}; every
+        channel is checked before any renders."""
         out = {}
         uk = plan["keys"]
         for c in sorted(self.visas):
@@ -398,8 +431,11 @@ class Run:
             e = plan["entry"][pos]
             is_rm = plan["is_rm"][e]
             ref = plan["ref"][e]
-            maps = {int(i): plan["maps"][int(ref[i])] for i in np.nonzero(is_rm)[0]}
-            out[c] = (arr, is_rm, ref, plan["start"][e], plan["count"][e], plan["streams"], maps)
+            rm_i = np.nonzero(is_rm)[0]
+            maps = {int(i): plan["maps"][int(ref[i])] for i in rm_i}
+            rm_order = {int(i): k for k, i in enumerate(rm_i[np.argsort(ids[rm_i], kind="stable")])}
+            out[c] = (arr, is_rm, ref, plan["start"][e], plan["count"][e], plan["streams"], maps,
+                      plan["phase"][e], rm_order)
         return out
 
     def _network(self, f, gathered) -> bytes:
@@ -470,8 +506,18 @@ class Run:
         self.psets += n_psets
         self.pset_bytes += int(rows[is_pset, 3].sum())
         self.wire_bytes += int(rows[:, 6].sum())
+        # the frame's own utilisations and bottleneck (stats() gives the run's)
+        fr_link = max((busy for _, _, busy in sched["links"]), default=0.0) / t if t > 0 else 0.0
+        fr_visa = max((s["busy_s"] for s in chst.values()), default=0.0) / t if t > 0 else 0.0
+        fr_manna = manna_end / t if t > 0 else 0.0
+        worst = max(chst.values(), key=lambda s: s["busy_s"], default=None)
         self.per_frame.append({"frame": f, "virtual_time_s": t, "parameter_sets": n_psets,
                                "rm_entries": int(rows[~is_pset, 4].sum()),
+                               "rm_loads": int(sum(s.get("rm_loads", 0) for s in chst.values())),
+                               "link_bytes": int(rows[:, 3].sum()),
+                               "bottleneck": bottleneck(fr_link, fr_visa, fr_manna,
+                                                        worst["busy_s"] if worst else 0.0,
+                                                        worst["fb_stall_s"] if worst else 0.0),
                                "channels": {self.names[c]: {k: v for k, v in s.items()}
                                             for c, s in sorted(chst.items())}})
         if out_dir is None:
@@ -513,11 +559,8 @@ class Run:
         u_visa = max((v["busy"] for v in visa), default=0.0)
         u_manna = max((m["busy"] for m in manna), default=0.0)
         cand = {"link": u_link, "visa": u_visa, "manna": u_manna}
-        bott = max(cand, key=lambda k: (cand[k], k == "link"))
-        if bott == "visa":
-            worst = max(visa, key=lambda v: v["busy"])
-            if worst["fb_stall"] > 0.5 * worst["busy"]:
-                bott = "frame-buffer"
+        worst = max(visa, key=lambda v: v["busy"], default={"busy": 0.0, "fb_stall": 0.0})
+        bott = bottleneck(u_link, u_visa, u_manna, worst["busy"], worst["fb_stall"])
         used = self.topo.used_switches([self.topo.route(f"manna{k}", f"visa{c}")
                                         for k in range(self.n_nodes) for c in range(len(self.chans))])
         return {
@@ -538,6 +581,16 @@ class Run:
             "rm_entries_computed": int(sum(fr["rm_entries"] for fr in self.per_frame)),
             "per_frame": self.per_frame,
         }
+
+
+def bottleneck(u_link: float, u_visa: float, u_manna: float, visa_busy: float, visa_stall: float) -> str:
+    """The most utilised of link, visa, manna (ties: link); a VISA stalled
+    on the frame buffer more than half its busy time is "frame-buffer"."""
+    cand = {"link": u_link, "visa": u_visa, "manna": u_manna}
+    bott = max(cand, key=lambda k: (cand[k], k == "link"))
+    if bott == "visa" and visa_stall > 0.5 * visa_busy:
+        bott = "frame-buffer"
+    return bott
 
 
 def run(cfg: dict, transport, frames: int = 1, out_dir=None, progress: bool = False):

@@ -26,6 +26,7 @@ import numpy as np
 from numba import njit
 
 from .. import fixedpoint as fx
+from ..screendoor import level, screened
 from ..shading import MODE_FAST_PHONG, MODE_GOURAUD, MODE_PHONG, MODE_RM
 from .framebuffer import bank_write
 from .methods import lightness12, phong_pixel, spec_lookup
@@ -39,8 +40,9 @@ FP_FRAC = fx.FP_FRAC_BITS
 POLAR_PATH_FRAC = fx.POLAR_PATH_FRAC_BITS
 
 # counter slots
-C_PIXELS, C_WRITTEN, C_ZCMP, C_ZSKIP, C_HIDDEN, C_SCANLINES, C_STALL_PS, C_TRIS, C_IDLE_PS = range(9)
-N_COUNTERS = 9
+C_PIXELS, C_WRITTEN, C_ZCMP, C_ZSKIP, C_HIDDEN, C_SCANLINES, C_STALL_PS, C_TRIS, C_IDLE_PS, \
+    C_SCREENED = range(10)
+N_COUNTERS = 10
 
 
 # ---- the control word of a parameter set (visa.paramset ctrl bits)
@@ -64,7 +66,7 @@ def render_batch(ctrl, y0a, n1a, n2a, xrefa, xla, xra, xma, dxlua, dxrua, dxlla,
                  rms, atan_tab, rm_size, atan_bits, hls,
                  side, lights, lcols, mat, local_viewer, hues, sats, coef, vdir, spec,
                  bank_plain, t_tri, t_scan, t_pix, t_fbw, t_bank, bank_ring, bank_head, bank_last,
-                 t_now, counters, rm_touch, zn_k, gate, runs, centre_hi):
+                 t_now, counters, rm_touch, zn_k, gate, runs, centre_hi, transp):
     """Render parameter sets [0, len(ctrl)); returns the VISA time (ps).
 
     Per mode: rms, atan_tab, rm_touch, zn_k, runs (reflectance map); side
@@ -72,7 +74,9 @@ def render_batch(ctrl, y0a, n1a, n2a, xrefa, xla, xra, xma, dxlua, dxrua, dxlla,
     2, 6) s3.28 coefficients), vdir (polar angle: (N, 3) view vectors) and
     spec (both).  Arrays a batch's modes do not read may be empty stand-ins.
     gate[k]: arrival (ps) of the batch whose first parameter set is k, or
-    -1; waiting for it is counted in counters[C_IDLE_PS]."""
+    -1; waiting for it is counted in counters[C_IDLE_PS].  transp: each
+    parameter set's transparency byte (visa.screendoor: the pixels its
+    mask removes are neither z-tested nor written)."""
     t = t_now
     # cell cache of the two angles: (sign, cell, key run [lo, hi)); valid
     # across pixels, spans and triangles, as it depends on a / zn alone
@@ -107,6 +111,7 @@ def render_batch(ctrl, y0a, n1a, n2a, xrefa, xla, xra, xma, dxlua, dxrua, dxlla,
     c_hid = 0
     c_scan = 0
     c_stall = 0
+    c_door = 0
     for k in range(ctrl.shape[0]):
         mode, rmi, half, coloured, long_left, ztest, zwrite, rgbwrite = ctrl_bits(ctrl[k])
         col = colour[k]
@@ -125,6 +130,7 @@ def render_batch(ctrl, y0a, n1a, n2a, xrefa, xla, xra, xma, dxlua, dxrua, dxlla,
         dzdx = dzdxa[k]
         nm0, nm1, nm2 = na[k, 0], na[k, 1], na[k, 2]
         dnx0, dnx1, dnx2 = dndxa[k, 0], dndxa[k, 1], dndxa[k, 2]
+        door = level(transp[k])      # screen-door mask level 0..16
         fast_phong = mode == MODE_FAST_PHONG
         if fast_phong:
             for l in range(ncoef):
@@ -165,7 +171,10 @@ def render_batch(ctrl, y0a, n1a, n2a, xrefa, xla, xra, xma, dxlua, dxrua, dxlla,
                         p = base + x
                         zi = z_index(z)
                         visible = True
-                        if ztest:
+                        if door and screened(door, x, row):
+                            visible = False         # screen door: no z, no colour
+                            c_door += 1
+                        elif ztest:
                             if fcm[p] != fc:
                                 c_zskip += 1
                             else:
@@ -315,4 +324,5 @@ def render_batch(ctrl, y0a, n1a, n2a, xrefa, xla, xra, xma, dxlua, dxrua, dxlla,
     counters[C_HIDDEN] += c_hid
     counters[C_SCANLINES] += c_scan
     counters[C_STALL_PS] += c_stall
+    counters[C_SCREENED] += c_door
     return t
