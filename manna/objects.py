@@ -70,9 +70,11 @@ class SceneObject:
     def __post_init__(self):
         p = self.mesh.positions
         if len(p):
-            lo, hi = p.min(axis=0), p.max(axis=0)
-            self.centre = 0.5 * (lo + hi)
-            self.radius = float(np.sqrt(((p - self.centre) ** 2).sum(axis=1).max()))
+            # huge coordinates may overflow to inf: then no sphere test (always drawn)
+            with np.errstate(over="ignore", invalid="ignore"):
+                lo, hi = p.min(axis=0), p.max(axis=0)
+                self.centre = 0.5 * lo + 0.5 * hi
+                self.radius = float(np.sqrt(((p - self.centre) ** 2).sum(axis=1).max()))
         else:
             self.centre, self.radius = np.zeros(3), 0.0
 
@@ -217,20 +219,24 @@ def sphere_in_frustum(centre, radius, model, view, proj) -> bool:
     model = np.asarray(model, np.float64)
     if not np.array_equal(model[3], [0.0, 0.0, 0.0, 1.0]):
         return True                           # projective model: no sphere test
-    c = model[:3, :3] @ centre + model[:3, 3]
-    r = radius * float(np.linalg.norm(model[:3, :3], 2))
-    pv = np.asarray(proj, np.float64) @ np.asarray(view, np.float64)
+    if not (np.isfinite(centre).all() and math.isfinite(radius) and np.isfinite(model).all()):
+        return True
+    with np.errstate(over="ignore", invalid="ignore"):
+        c = model[:3, :3] @ centre + model[:3, 3]
+        r = radius * float(np.linalg.norm(model[:3, :3], 2))
+        pv = np.asarray(proj, np.float64) @ np.asarray(view, np.float64)
     if not (np.isfinite(c).all() and math.isfinite(r) and np.isfinite(pv).all()):
         return True
-    for axis in range(3):
-        for sign in (1.0, -1.0):
-            pl = pv[3] + sign * pv[axis]
-            n = float(np.linalg.norm(pl[:3]))
-            if n == 0.0:
-                continue
-            d = (float(pl[:3] @ c) + pl[3]) / n
-            if d < -r * (1.0 + CULL_MARGIN) - CULL_MARGIN * (abs(pl[3]) / n + 1e-12):
-                return False
+    with np.errstate(over="ignore", invalid="ignore"):
+        for axis in range(3):
+            for sign in (1.0, -1.0):
+                pl = pv[3] + sign * pv[axis]
+                n = float(np.linalg.norm(pl[:3]))
+                if n == 0.0:
+                    continue
+                d = (float(pl[:3] @ c) + pl[3]) / n
+                if d < -r * (1.0 + CULL_MARGIN) - CULL_MARGIN * (abs(pl[3]) / n + 1e-12):
+                    return False
     return True
 
 

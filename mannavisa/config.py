@@ -387,6 +387,21 @@ def _check_objects(cfg: dict, explicit: set[str]):
         bad = _increasing(o["keys"], f"scene.objects[{i}].keys")
         if bad:
             return (("scene.objects",), bad)
+        for j, k in enumerate(o["keys"]):
+            m = np.asarray(k["transform"], np.float64)
+            p = f"scene.objects[{i}].keys[{j}].transform"
+            if not np.array_equal(m[3], [0.0, 0.0, 0.0, 1.0]):
+                return (("scene.objects",), f"{p}: must be affine (last row [0, 0, 0, 1]), "
+                                            f"got last row {_fmt(list(m[3]))}")
+            if not abs(np.linalg.det(m[:3, :3])) > 1e-12:
+                return (("scene.objects",), f"{p}: must be invertible (its 3x3 part is singular)")
+    if cfg["visa"]["shading"] == "fast-phong":
+        # one extension record width per stream: as many lights everywhere
+        n = {len(cfg["scene"]["lights"] if o["lights"] is None else o["lights"]) for o in objs}
+        if len(n) > 1:
+            return (("scene.objects", "visa.shading"),
+                    "visa.shading: fast-phong needs the same number of lights on every object "
+                    f"(its extension record holds one coefficient set per light), got {sorted(n)}")
     return None
 
 

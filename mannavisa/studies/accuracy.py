@@ -31,6 +31,7 @@ from __future__ import annotations
 
 import copy
 import csv
+import dataclasses
 import io
 import math
 from dataclasses import dataclass, field
@@ -39,7 +40,11 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
+from manna.camera import look_at
+from manna.camerapath import camera_at
 from manna.extend import extend
+from manna.mesh.shapes import make_builtin
+from manna.objects import Scene, SceneObject, build_scene
 from manna.pipeline import shade_values
 from manna.reflectance import Lighting, reflectance_maps
 from manna.scene import calibration_camera, load_scene_mesh
@@ -132,11 +137,12 @@ def scene_mesh(cfg: dict):
     return load_scene_mesh(cfg, view0, proj0)
 
 
-def render_run(cfg: dict, frames: int = 1, mesh=None) -> FrameSeries:
+def render_run(cfg: dict, frames: int = 1, mesh=None, depth: list | None = None) -> FrameSeries:
     """Render `frames` frames of the config's first channel with its
     shading method (system.driver, reflectance maps only for a method that
     reads them, never lazy); per frame the image, the coverage mask, stats
-    with the modeled cost, wall."""
+    with the modeled cost, wall.  depth: a list that receives each
+    frame's z where covered (for the blended reference)."""
     drv = FrameDriver(cfg, mesh, channels=1, rm="if-used", lazy=False, coverage=True)
     method = cfg["visa"]["shading"]
     n_lights = len(drv.scene.lightings[drv.chans[0].name].dirs)
@@ -149,6 +155,8 @@ def render_run(cfg: dict, frames: int = 1, mesh=None) -> FrameSeries:
         st["record_bytes"] = int(out.packed.shape[1]) if out.packed.ndim == 2 else 0
         st.update(modeled_cost(method, st, n_lights, bool(cfg["visa"]["local_viewer"])))
         run.frames.append(Frame(cf.image, cf.coverage, st, st["wall_s"]))
+        if depth is not None:
+            depth.append(cf.depth)
     return run
 
 
@@ -254,7 +262,7 @@ def study_points(cfg: dict) -> list[Point]:
     return pts
 
 
-COLUMNS = ("viewer", "method", "knob", "psnr_db", "flip", "displacement_px", "hw_ops_per_frame",
+COLUMNS = ("viewer", "method", "knob", "psnr_db", "flip", "displacement_px", "psnr_box4_db", "hw_ops_per_frame",
            "link_bytes_per_frame", "wall_s_per_frame", "parameter_sets", "pixels", "pareto_hw",
            "pareto_wall")
 
@@ -299,7 +307,7 @@ def run_study(cfg: dict, out_dir, frames: int = 1, progress: bool = False, viewe
     todo = [(v, p) for v in viewers for p in pts]
     bar = None
     if progress:
-        bar = tqdm(total=len(todo) + (3 if figure7_size else 0) + (1 if envelope else 0),
+        bar = tqdm(total=len(todo) + len(viewers) + (3 if figure7_size else 0) + (1 if envelope else 0),
                    desc="accuracy", unit="point")
     rows, frame_rows = [], []
     for viewer in viewers:
@@ -338,8 +346,14 @@ def run_study(cfg: dict, out_dir, frames: int = 1, progress: bool = False, viewe
             })
             if bar is not None:
                 bar.update(1)
+        # transparency: the screen door against blended phong
+        for r in transparency_rows(vcfg, frames, flip, mesh):
+            r["viewer"] = viewer
+            rows.append(r)
+        if bar is not None:
+            bar.update(1)
     for viewer in viewers:
-        sel = [r for r in rows if r["viewer"] == viewer]
+        sel = [r for r in rows if r["viewer"] == viewer and r["method"] != "screen-door"]
         err = [(-r["psnr_db"] if math.isfinite(r["psnr_db"]) else -1e9) for r in sel]
         for key, col in (("hw_ops_per_frame", "pareto_hw"), ("wall_s_per_frame", "pareto_wall")):
             front = pareto([r[key] for r in sel], err)
@@ -358,6 +372,121 @@ def run_study(cfg: dict, out_dir, frames: int = 1, progress: bool = False, viewe
     if bar is not None:
         bar.close()
     return result
+
+
+# --------------------------------------------------------------------------
+# transparency: the screen door against alpha blending
+
+#: transparency of the sphere the study adds when the config has none
+STUDY_TRANSPARENCY = 0.5
+
+
+def transparency_scene(cfg: dict, mesh=None) -> Scene:
+    """The study's scene with a transparent object: the config's own
+    objects when one of them is transparent, else its scene plus a
+    half-transparent sphere between it and the eye, off to one side
+    (radius 0.18 of the eye's distance to the target, centred 0.4 of the
+    way from the target to the eye and 0.12 of it to the right)."""
+    view, proj = calibration_camera(cfg)
+    objs = cfg["scene"].get("objects") or []
+    if any(o["transparency"] > 0 for o in objs):
+        return build_scene(cfg, view, proj)
+    base = build_scene(cfg, view, proj, mesh=mesh)
+    eye, target, up = (np.asarray(v, np.float64) for v in camera_at(cfg, 0))
+    d = eye - target
+    dist = float(np.linalg.norm(d))
+    right = look_at(eye, target, up)[0, :3]
+    t = np.eye(4) * 0.18 * dist
+    t[3, 3] = 1.0
+    t[:3, 3] = target + 0.4 * d + 0.12 * dist * right
+    sc, dsp = cfg["scene"], cfg["display"]
+    sphere = make_builtin("sphere", polygon_pixels=float(sc["polygon_pixels"]), view=view, proj=proj,
+                          width=dsp["width"], height=dsp["height"], model=t)
+    first = base.objects[0]
+    extra = SceneObject(len(base.objects), sphere, (first.hue + 180.0) % 360.0, first.saturation,
+                        dict(first.material), STUDY_TRANSPARENCY, first.lights, t)
+    return Scene(base.objects + [extra])
+
+
+def blended_reference(cfg: dict, scene: Scene, frames: int = 1) -> list:
+    """The exact-Phong reference of a scene with transparent objects, per
+    frame (image, coverage): every object rendered alone on the float64
+    Phong path (z-buffered within itself: each object shows its nearest
+    surface; drawn opaque, no screen door), then at every pixel the objects that cover it sorted by
+    depth and alpha-blended front to back over the background, with alpha
+    = 1 - transparency."""
+    pc = with_settings(cfg, visa__shading="phong")
+    layers = []
+    for o in scene.objects:
+        zs: list = []
+        run = render_run(pc, frames, Scene([dataclasses.replace(o, transparency=0.0)]), depth=zs)
+        layers.append((1.0 - o.transparency, run, zs))
+    bg = np.asarray(cfg["display"]["background"], np.float64) * 255.0
+    out = []
+    for f in range(frames):
+        cov = np.stack([run.frames[f].coverage for _, run, _ in layers])          # (O, H, W)
+        z = np.stack([np.where(run.frames[f].coverage, zs[f], np.iinfo(np.int64).max).astype(np.int64)
+                      for _, run, zs in layers])
+        col = np.stack([run.frames[f].image.astype(np.float64) for _, run, _ in layers])
+        alpha = np.array([a for a, _, _ in layers])[:, None, None] * cov
+        order = np.argsort(z, axis=0, kind="stable")           # nearest first
+        acc = np.zeros(col.shape[1:])
+        keep = np.ones(cov.shape[1:])                           # transmittance so far
+        for k in range(len(layers)):
+            idx = order[k]
+            a = np.take_along_axis(alpha, idx[None], 0)[0]
+            c = np.take_along_axis(col, idx[None, :, :, None], 0)[0]
+            acc += (keep * a)[..., None] * c
+            keep *= 1.0 - a
+        acc += keep[..., None] * bg
+        out.append((np.clip(np.rint(acc), 0, 255).astype(np.uint8), cov.any(axis=0)))
+    return out
+
+
+def transparency_rows(cfg: dict, frames: int = 1, flip: bool = False, mesh=None) -> list[dict]:
+    """The screen door (visa.screendoor) against the blended reference, on
+    the reflectance-map path and on the float Phong path (whose difference
+    is the screen door's alone): PSNR, FLIP and displacement over the
+    pixels any object covers, and the screen-door render's modeled cost
+    and wall time, as rows of the study."""
+    scene = transparency_scene(cfg, mesh)
+    ref = blended_reference(cfg, scene, frames)
+    level = max(o.transparency for o in scene.objects)
+    rows = []
+    for method in ("reflectance-map", "phong"):
+        pcfg = with_settings(cfg, visa__shading=method)
+        run = render_run(pcfg, frames, scene)
+        _min_wall(run, pcfg, frames, scene)
+        ms = [mt.compare(r_img, fr.image, r_cov, r_cov, flip=flip) for (r_img, r_cov), fr in zip(ref, run.frames)]
+        mm = _mean_metrics(ms)
+        # seen from afar: both averaged over the mask's 4 x 4 period
+        box = [mt.psnr(box4(r_img), box4(fr.image), box4_mask(r_cov))
+               for (r_img, r_cov), fr in zip(ref, run.frames)]
+        st = [f.stats for f in run.frames]
+        rows.append({
+            "method": "screen-door", "knob": f"{method} transparency={level:g}",
+            "psnr_db": mm["psnr"], "flip": mm["flip"], "displacement_px": mm["displacement"],
+            "psnr_box4_db": float(np.mean(box)),
+            "hw_ops_per_frame": float(np.mean([s["ops"] for s in st])),
+            "link_bytes_per_frame": float(np.mean([s["link_bytes"] for s in st])),
+            "wall_s_per_frame": float(np.mean([f.wall_s for f in run.frames])),
+            "parameter_sets": float(np.mean([s["parameter_sets"] for s in st])),
+            "pixels": float(np.mean([s["pixels_generated"] for s in st])),
+            "pareto_hw": False, "pareto_wall": False})
+    return rows
+
+
+def box4(img: np.ndarray) -> np.ndarray:
+    """Mean of each 4 x 4 block (the screen-door mask's period), uint8 RGB."""
+    h, w = (img.shape[0] // 4) * 4, (img.shape[1] // 4) * 4
+    b = img[:h, :w].astype(np.float64).reshape(h // 4, 4, w // 4, 4, 3).mean(axis=(1, 3))
+    return np.rint(b).astype(np.uint8)
+
+
+def box4_mask(cov: np.ndarray) -> np.ndarray:
+    """The 4 x 4 blocks wholly covered."""
+    h, w = (cov.shape[0] // 4) * 4, (cov.shape[1] // 4) * 4
+    return cov[:h, :w].reshape(h // 4, 4, w // 4, 4).all(axis=(1, 3))
 
 
 def _min_wall(run: FrameSeries, cfg: dict, frames: int, mesh, budget_s: float = 1.0, repeats: int = 3):

@@ -214,7 +214,8 @@ def plot_sweep(path, keys: list[str], rows: list[dict], base: dict, config=None)
 
 METHOD_STYLE = {"reflectance-map": ("tab:blue", "o"), "gouraud": ("tab:gray", "s"),
                 "dirty-phong": ("tab:orange", "D"), "fast-phong": ("tab:green", "^"),
-                "polar-angle": ("tab:purple", "v"), "phong": ("black", "*")}
+                "polar-angle": ("tab:purple", "v"), "phong": ("black", "*"),
+                "screen-door": ("tab:red", "X")}
 
 
 def chart_pareto(rows: list[dict], path: Path, viewers=("local", "infinite")):
@@ -247,6 +248,9 @@ def chart_pareto(rows: list[dict], path: Path, viewers=("local", "infinite")):
                 ax.scatter(xs, ys, s=150, facecolors="none", edgecolors="red", linewidths=1.2, zorder=4)
             for r in sel:
                 lab = r["knob"].replace("rm_size=", "").replace(" atan_bits=", "/").replace("budget=", "")
+                if r["method"] == "screen-door":
+                    ax.annotate(r["knob"].split(" ")[0] + " vs blended", (r[key], yv(r)), fontsize=6,
+                                xytext=(3, -8), textcoords="offset points")
                 if r["method"] in ("reflectance-map", "dirty-phong"):
                     ax.annotate(lab, (r[key], yv(r)), fontsize=6, xytext=(3, 3), textcoords="offset points")
             front = sorted((r[key], r["psnr_db"] if math.isfinite(r["psnr_db"]) else top)
@@ -260,7 +264,7 @@ def chart_pareto(rows: list[dict], path: Path, viewers=("local", "infinite")):
             ax.xaxis.set_major_formatter(matplotlib.ticker.LogFormatterSciNotation(labelOnlyBase=False))
             ax.xaxis.set_minor_formatter(matplotlib.ticker.NullFormatter())
             ax.set_xlabel(label)
-            ax.set_ylabel("PSNR vs phong (dB)")
+            ax.set_ylabel("PSNR vs phong (dB; screen door: vs blended phong)")
             ax.set_title(f"viewer {'local (per-pixel V)' if viewer == 'local' else 'at infinity'}; "
                          f"phong = reference, drawn at the top", fontsize=9)
             ax.grid(True, which="both", alpha=0.3)

@@ -36,6 +36,7 @@ class ChannelFrame:
     stats: dict
     out: NodeOutput
     coverage: np.ndarray | None = None  # (H, W) bool
+    depth: np.ndarray | None = None     # (H, W) z-memory where covered (24-bit, smaller is nearer)
 
 
 class FrameDriver:
@@ -47,7 +48,7 @@ class FrameDriver:
         "if-used" only for methods whose kernel branch reads them.
     lazy: compute only the map cells a frame's triangles can address
         (None: visa.rm_lazy, for the reflectance-map method only).
-    coverage: also return each frame's written-pixel mask.
+    coverage: also return each frame's written-pixel mask and its z.
 
     Reflectance maps follow the plan of manna.rmplan: the loads a frame
     needs before it starts (double-buffered, or frame 0's) are made at its
@@ -131,10 +132,11 @@ class FrameDriver:
                     vr.render(out.packed, out.side)
                 else:
                     vr.render(out.packed[a:b], None if out.side is None else out.side[a:b])
-        cov = None
+        cov = depth = None
         if self.coverage:
             h, w = vr.height, vr.width
             cov = (vr.zf.fcm == vr.zf.fc).reshape(h, w).copy()
+            depth = vr.zf.zmem.reshape(h, w).copy()
         vst = vr.end_frame()
         st = {k: out.stats.get(k, 0) for k in STAT_KEYS}
         st.update({k: v for k, v in out.stats.items()
@@ -147,7 +149,7 @@ class FrameDriver:
         st["visa_time_s"] = vr.t * PS
         img = vr.image().copy()
         st["wall_s"] = time.perf_counter() - t0
-        return ChannelFrame(c.name, img, st, out, cov)
+        return ChannelFrame(c.name, img, st, out, cov, depth)
 
 
 def render_frames(cfg: dict, frames: int = 1, out_dir=None, progress=False):

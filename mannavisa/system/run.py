@@ -191,16 +191,27 @@ class Run:
                 if ci in self.visas:
                     self.visas[ci].r.load_rm(ld.slot, maps)
                     self.visas[ci].r.rm_entries_loaded = 0
+            # the maps of frame 0's later phases too (kept, sent in frame 0)
+            for ld in fs.plans[ch.name].inframe:
+                maps, computed = self.scene.maps(ch.name, ld, 0)
+                self.startup_rm_entries += int(maps.size) if computed else 0
 
     def _rm_jobs(self, f: int):
-        """The maps node 0 sends during frame f, per channel in order: the
-        frame's own phased loads, then the next frame's double-buffered
-        ones (manna.rmplan), as node jobs and as the VISA's load list
-        [(slot, phase)] (phase -1: for the next frame)."""
-        jobs, loads = [], {ci: [] for ci in range(len(self.chans))}
+        """The maps the MANNA nodes send during frame f: each channel's
+        phased loads of this frame and double-buffered loads of the next
+        (manna.rmplan).  Each distinct map (one per set, or R, G, B of a
+        set under coloured light) is computed by one node, the k-th
+        distinct one of the frame by node k mod N, and sent from there to
+        every channel that loads it.  Returns {node:
+        jobs} and per channel the VISA's loads [(slot, phase, maps)]
+        (phase -1: for the next frame) in the order the blocks are sent
+        (by node, then in each node's send order)."""
         todo = [(f, "inframe")]
         if f + 1 < self.frames_total:
             todo.append((f + 1, "early"))
+        jobs: dict[int, list] = {}
+        loads = {ci: [] for ci in range(len(self.chans))}
+        owner: dict = {}
         for ci, ch in enumerate(self.chans):
             for g, which in todo:
                 st = self.scene.state(g)
@@ -208,8 +219,14 @@ class Run:
                 for ld in getattr(st.plans[ch.name], which):
                     maps, computed = self.scene.maps(ch.name, ld, g)
                     lt = lts[ld.set_id]
-                    jobs.append((ci, maps, len(lt.dirs), (lt.key(), g), computed))
-                    loads[ci].append((ld.slot, ld.phase if which == "inframe" else -1, ld.k))
+                    for c in range(ld.k):        # R, G, B maps: one job each
+                        key = (lt.key(), g, c)
+                        k = owner.setdefault(key, len(owner) % self.n_nodes)
+                        jobs.setdefault(k, []).append((ci, maps[c:c + 1], len(lt.dirs), key, computed))
+                        loads[ci].append((k, len(jobs[k]), (ld.slot + c, ld.phase if which == "inframe"
+                                                            else -1, 1)))
+        for ci in loads:
+            loads[ci] = [x[2] for x in sorted(loads[ci], key=lambda x: (x[0], x[1]))]
         return jobs, loads
 
     # ------------------------------------------------------------------
@@ -245,7 +262,7 @@ class Run:
         ready = []
         manna_rows = []
         for k, node in sorted(self.nodes.items()):
-            t = node.frame_table(f, fs.chans, fs.models, rm_jobs if k == 0 else ())
+            t = node.frame_table(f, fs.chans, fs.models, rm_jobs.get(k, ()))
             # one envelope per RM block and per channel's parameter-set
             # stream; the link messages (batches) are listed inside it
             wire_len = np.zeros(len(t.seq), np.int64)
