@@ -37,7 +37,9 @@ def test_defaults():
     assert c["scene"]["material"] == {"ka": 0.1, "kd": 0.7, "ks": 0.5, "shininess": 32.0}
     assert c["scene"]["lights"] == [{"direction": [1.0, 1.0, 1.0], "color": [1.0, 1.0, 1.0]}]
     assert c["camera"] == {"eye": [0.0, 0.0, 3.0], "target": [0.0, 0.0, 0.0],
-                           "up": [0.0, 1.0, 0.0], "fov_y": 45.0, "near": 0.1, "far": 100.0}
+                           "up": [0.0, 1.0, 0.0], "fov_y": 45.0, "near": 0.1, "far": 100.0,
+                           "keys": []}
+    assert c["scene"]["objects"] == []
     assert (c["display"]["width"], c["display"]["height"]) == (1280, 1024)
     assert c["visa"]["shading"] == "reflectance-map" and c["visa"]["rm_size"] == 180
     assert c["visa"]["local_viewer"] is True and c["visa"]["atan_bits"] == 10

@@ -35,11 +35,11 @@ def node_msgs():
     cfg = _cfg()
     r = Run(cfg, InprocTransport())
     r.frames_total = 1
-    from manna.scene import model_at
-    msgs = r.nodes[3].frame(0, r.chans, r.lightings, model_at(cfg, 0))
+    fs = r.scene.state(0)
+    msgs = r.nodes[3].frame(0, fs.chans, fs.models)
     pss = [m for m in msgs if m.kind == "pset"]
     assert pss and all(m.payload["data"].shape[1] == 96 for m in pss)
-    maps, _ = r.rm["mono"].update(r.lightings["mono"])
+    maps, _ = r.scene.maps("mono", fs.plans["mono"].early[0], 0)
     return {"psets": pss, "maps": np.asarray(maps)}
 
 
@@ -48,8 +48,8 @@ def phong_msgs():
     cfg = _cfg("visa.shading=phong")
     r = Run(cfg, InprocTransport())
     r.frames_total = 1
-    from manna.scene import model_at
-    msgs = [m for m in r.nodes[3].frame(0, r.chans, r.lightings, model_at(cfg, 0)) if m.kind == "pset"]
+    fs = r.scene.state(0)
+    msgs = [m for m in r.nodes[3].frame(0, fs.chans, fs.models) if m.kind == "pset"]
     assert msgs and msgs[0].payload.get("side") is not None
     return msgs
 

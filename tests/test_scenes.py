@@ -19,9 +19,11 @@ from manna.objects import keyed_transform, polar
 from manna.rmplan import RMPlanner
 from mannavisa.cli import main
 from mannavisa.config import config_from_text, load_config
+from mannavisa.system import protocol as proto
 from mannavisa.system.driver import FrameDriver
 from mannavisa.system.run import run
 from network.host.transport import InprocTransport
+from network.host.wire import decode_envelope
 
 LIGHT = "[[scene.lights]]\ndirection = [1.0, 1.0, 1.0]\n"
 SMALL = "[display]\nwidth = 160\nheight = 128\n"
@@ -389,3 +391,21 @@ def test_bad_object_input_is_one_line_exit_2(tmp_path, capsys, text, want):
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and err.startswith(f"mannavisa: error: {p}: ")
     assert want in err, err
+
+
+# --------------------------------------------------------------------------
+# the RM phase of each batch on the wire
+
+def test_batch_phases_travel_and_are_checked():
+    data = np.zeros((5, 96), np.uint8)
+    data[:, 0], data[:, 1] = 1, 24                     # record headers; checksum of zeros is 0
+    bt = [[7, 0, 2], [8, 2, 3]]
+    env = decode_envelope(proto.encode_psets(0, 0, 1, 7, data, "default", None, bt, [0, 1]))
+    _, body = proto.payload_of(env, "t", 180, "default")
+    assert body.phases.tolist() == [0, 1]
+    plain = decode_envelope(proto.encode_psets(0, 0, 1, 7, data, "default", None, bt))
+    assert "phases" not in plain.body and proto.payload_of(plain, "t", 180, "default")[1].phases is None
+    # the check a receiver makes (the sender runs the same one before sending)
+    for bad in ([0], [1, 0], [0, 99]):
+        with pytest.raises(ValueError, match="phases"):
+            proto.encode_psets(0, 0, 1, 7, data, "default", None, bt, bad)

@@ -22,14 +22,16 @@ byte  field    meaning
 0     rtype    u8  record type (1 = parameter set)
 1     rwords   u8  record length in 32-bit words (24)
 2     csum     u16 sum of the 16-bit words of bytes 4..95, mod 2^16
-4     ctrl     u32 bits 0-2 shading mode (visa.shading), 3-5 RM index (0..7), 6 frame
+4     ctrl     u32 bits 0-2 shading mode (visa.shading), 3-5 RM index (0..7; modes 2-4:
+                   the slot's lighting registers, manna.rmplan), 6 frame
                    buffer half (double buffering), 7 z-test enable,
                    8 z-write enable, 9 RGB-write enable, 10 coloured
                    light (three RMs R,G,B at RM index..+2), 11 long edge
                    on the left
 8     hue      u16 hue, a full turn = 2^16
 10    sat      u8  saturation, 1.0 = 255
-11    transp   u8  transparency (carried; the emulated pipeline is opaque)
+11    transp   u8  transparency, 0 opaque .. 255 invisible: the screen-door mask
+                   level (visa.screendoor)
 12    y0       u16 first scanline (row, 0 = top)
 14    n1       u16 scanlines of the upper part
 16    n2       u16 scanlines of the lower part
