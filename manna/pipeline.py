@@ -4,9 +4,9 @@
     -> setup (parameter sets)
 
 Geometry and setup run on the numba fast path (manna.fast) or, with FAST
-False, on the numpy reference stages (manna.geometry, manna.setup); plus
-the reflectance-map cache.  Used as is by the single-process renderer and
-by every emulated MANNA node.
+False, on the numpy reference stages (manna.geometry, manna.setup); and
+the merge of consecutive parts (objects) of a face list.  Used as is by
+the single-process renderer and by every emulated MANNA node.
 """
 from __future__ import annotations
 
@@ -21,7 +21,7 @@ from .extend import extend, polar_angles
 from .fast.geometry import geometry_fast
 from .fast.setup import fast_setup
 from .geometry import geometry_reference
-from .reflectance import Lighting, reflectance_maps
+from .reflectance import Lighting
 from .setup import phong_side_data, setup
 from .subdivide import fold_to_parents, subdivide_for_view
 from .transform import Triangles
@@ -160,23 +160,3 @@ def merge_outputs(outs, n_faces, record: int) -> NodeOutput:
     packed = np.concatenate(packed) if packed else np.zeros((0, rec), np.uint8)
     return NodeOutput(packed, side, st,
                       np.concatenate(normals) if normals else np.zeros((0, 3, 3)))
-
-
-class RMCache:
-    """Recompute the reflectance maps only when what they depend on changed
-    (lights, material, view rotation) or when asked every frame."""
-
-    def __init__(self, rm_size: int, every_frame: bool = False):
-        self.rm_size = rm_size
-        self.every = every_frame
-        self.key = None
-        self.maps = None
-
-    def update(self, lighting: Lighting):
-        """Returns (maps, entries computed this frame)."""
-        key = lighting.key()
-        if self.every or key != self.key:
-            self.maps = reflectance_maps(lighting, self.rm_size)
-            self.key = key
-            return self.maps, int(self.maps.size)
-        return self.maps, 0

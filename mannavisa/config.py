@@ -195,7 +195,7 @@ MATERIAL_SCHEMA: dict[str, Key] = {
 
 #: one keyframe of an object's transform ([[scene.objects.keys]])
 OBJECT_KEY_SCHEMA: dict[str, Key] = {
-    "frame": Key("int", REQUIRED, between(0, 1_000_000), "frame of the key (strictly increasing)"),
+    "frame": Key("int", REQUIRED, between(0, 100_000), "frame of the key (strictly increasing)"),
     "transform": Key("mat4", REQUIRED, None, "model matrix at that frame, 4x4 row-major"),
 }
 
@@ -218,7 +218,7 @@ OBJECT_SCHEMA: dict[str, Key] = {
 
 #: one key of the camera path ([[camera.keys]], manna.camerapath)
 CAMERA_KEY_SCHEMA: dict[str, Key] = {
-    "frame": Key("int", REQUIRED, between(0, 1_000_000), "frame of the key (strictly increasing)"),
+    "frame": Key("int", REQUIRED, between(0, 100_000), "frame of the key (strictly increasing)"),
     "eye": Key("vec3", REQUIRED, None, "eye position at that frame"),
     "target": Key("vec3", REQUIRED, None, "point looked at"),
     "up": Key("vec3", [0.0, 1.0, 0.0], nonzero, "up vector"),
@@ -355,17 +355,18 @@ def _check_camera_keys(cfg: dict, explicit: set[str]):
             return (("camera.keys",), bad)
     # every frame between the first and the last key must give a camera
     frames, vals = camerapath.key_arrays(keys)
-    f = np.arange(int(frames[0]), int(frames[-1]) + 1)
-    v = camerapath.interpolate(frames, vals, f)
-    d = v[:, 1] - v[:, 0]
-    nd = np.linalg.norm(d, axis=1)
-    s = np.linalg.norm(np.cross(d / np.where(nd > 0, nd, 1.0)[:, None], v[:, 2]), axis=1)
-    ok = (nd > 1e-12) & (s > 1e-9)
-    if not ok.all():
-        j = int(np.argmin(ok))
-        i = int(np.searchsorted(frames, f[j], side="right")) - 1
-        return (("camera.keys",), f"camera.keys[{i}]..[{i + 1}]: the path between them passes through "
-                                  f"its target or looks along up at frame {int(f[j])}")
+    for a in range(int(frames[0]), int(frames[-1]) + 1, 65536):
+        f = np.arange(a, min(a + 65536, int(frames[-1]) + 1))
+        v = camerapath.interpolate(frames, vals, f)
+        d = v[:, 1] - v[:, 0]
+        nd = np.linalg.norm(d, axis=1)
+        s = np.linalg.norm(np.cross(d / np.where(nd > 0, nd, 1.0)[:, None], v[:, 2]), axis=1)
+        ok = (nd > 1e-12) & (s > 1e-9)
+        if not ok.all():
+            j = int(np.argmin(ok))
+            i = int(np.searchsorted(frames, f[j], side="right")) - 1
+            return (("camera.keys",), f"camera.keys[{i}]..[{i + 1}]: the path between them passes "
+                                      f"through its target or looks along up at frame {int(f[j])}")
     return None
 
 
@@ -758,8 +759,16 @@ def dump_config(cfg: dict) -> str:
 def schema_help() -> str:
     """One line per key: name = default  # doc [constraint]."""
     lines = []
-    for path, key in SCHEMA.items():
+
+    def add(path, key):
         c = getattr(key.check, "text", "") if key.check else ""
-        d = "(unset)" if key.default is None else _toml_value(key.default)
+        d = ("(required)" if key.default is REQUIRED else "(unset)" if key.default is None
+             else _toml_value(key.default))
         lines.append(f"{path} = {d}  # {key.doc}" + (f" [{c}]" if c else ""))
+        if key.items:                    # the keys of each table
+            for k, sub in key.items.items():
+                add(f"{path}{'[]' if key.kind == 'tables' else ''}.{k}", sub)
+
+    for path, key in SCHEMA.items():
+        add(path, key)
     return "\n".join(lines)

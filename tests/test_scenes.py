@@ -285,7 +285,7 @@ def test_nine_materials_run_is_deterministic_at_any_process_count(tmp_path):
     cfgp = nine_cfg(tmp_path)
     cfg = load_config(cfgp, list(U.SMALL))
     emb = run_inproc(cfg, tmp_path / "emb")
-    same_runs(emb, mpi_run(cfgp, tmp_path / "np3", *U.SMALL))
+    same_runs(emb, mpi_run(cfgp, tmp_path / "np2", *U.SMALL, np_=2))
     fr = emb[0]["per_frame"]
     assert [f["rm_loads"] for f in fr] == [9, 2]
     assert [f["channels"]["mono"]["rm_reloads"] for f in fr] == [1, 1]
@@ -299,10 +299,10 @@ def test_nine_materials_run_is_deterministic_at_any_process_count(tmp_path):
 
 
 @pytest.mark.slow
-def test_nine_materials_run_on_two_processes(tmp_path):
+def test_nine_materials_run_on_three_processes(tmp_path):
     cfgp = nine_cfg(tmp_path)
     same_runs(run_inproc(load_config(cfgp, list(U.SMALL)), tmp_path / "emb"),
-              mpi_run(cfgp, tmp_path / "np2", *U.SMALL, np_=2))
+              mpi_run(cfgp, tmp_path / "np3", *U.SMALL, np_=3))
 
 
 def test_showroom_stereo_run_deterministic_and_animated(tmp_path):

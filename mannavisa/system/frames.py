@@ -10,7 +10,6 @@ from PIL import Image
 
 from manna.channels import channels
 from manna.objects import ChannelScene, Scene, build_scene
-from manna.pipeline import RMCache
 from manna.reflectance import Lighting, reflectance_maps
 from manna.rmplan import RMPlanner
 from manna.scene import calibration_camera
@@ -49,10 +48,6 @@ class RunScene:
         # one representative object per map set
         self.set_objects = [self.objects.objects[self.objects.set_of.index(s)]
                             for s in range(self.objects.n_sets)]
-
-    def model(self, f: int) -> np.ndarray:
-        """The model matrix of frame f (the first object's)."""
-        return self.objects.objects[0].model_at(self.cfg, f)
 
     def state(self, f: int) -> "FrameState":
         """Frame f: the objects' model matrices, each channel's ChannelScene
@@ -103,12 +98,6 @@ class RunScene:
                           if any(k in h for h in self._have.values())}
             self._memo[key] = reflectance_maps(lt, self.rm_size)
         return self._memo[key], computed
-
-    def rm_caches(self) -> dict:
-        """A reflectance-map cache per channel (maps recomputed only when
-        the lights, material or view rotation change, or every frame)."""
-        v, s = self.cfg["visa"], self.cfg["system"]
-        return {c.name: RMCache(int(v["rm_size"]), bool(s["rm_every_frame"])) for c in self.chans}
 
 
 class FrameState:
