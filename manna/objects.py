@@ -39,11 +39,10 @@ import numpy as np
 from visa import paramset
 
 from .camera import rotation_about
-from .mesh.load import load_mesh
 from .mesh.mesh import Mesh
-from .mesh.shapes import BUILTIN_SCENES, make_builtin
+from .mesh.shapes import BUILTIN_SCENES, make_builtin, make_builtin_fixed
 from .pipeline import NodeOutput, merge_outputs, node_frame
-from .scene import load_scene_mesh, model_at
+from .scene import FIT_RESOLUTION, load_scene_mesh, mesh_file, model_at
 
 #: relative margin of the bounding-sphere cull (floating-point slack)
 CULL_MARGIN = 1e-6
@@ -206,6 +205,20 @@ class Scene:
     def models(self, cfg: dict, f: int) -> list[np.ndarray]:
         return [o.model_at(cfg, f) for o in self.objects]
 
+    def posed(self, cfg: dict, f: int) -> tuple[Mesh, np.ndarray]:
+        """(mesh, model matrix) of frame f for looking at the whole scene
+        at once (why a frame draws little): the single mesh and its model,
+        or every object's vertices placed in world space and the identity."""
+        if self.single:
+            return self.mesh, self.objects[0].model_at(cfg, f)
+        pos = []
+        for o, m in zip(self.objects, self.models(cfg, f)):
+            with np.errstate(all="ignore"):
+                h = o.mesh.positions @ m[:3, :3].T + m[:3, 3]
+                w = o.mesh.positions @ m[3, :3] + m[3, 3]
+                pos.append(h if np.all(w == 1.0) else h / w[:, None])
+        return Mesh(np.concatenate(pos), self.mesh.normals, self.mesh.faces, self.mesh.name), np.eye(4)
+
     def drawn(self, models, view, proj) -> np.ndarray:
         """Per object: its bounding sphere meets the frustum."""
         return np.array([sphere_in_frustum(o.centre, o.radius, m, view, proj)
@@ -270,11 +283,63 @@ def build_scene(cfg: dict, view: np.ndarray, proj: np.ndarray, mesh: Mesh | None
                                     model=obj.model_at(cfg, 0))
         else:
             if name not in files:
-                files[name] = load_mesh(name)
+                files[name] = mesh_file(name)
             obj.mesh = files[name]
         obj.__post_init__()
         out.append(obj)
     return Scene(out)
+
+
+def _cube(centre: np.ndarray, r: float) -> np.ndarray:
+    """The corners of the cube of half side r about centre (it holds the
+    ball of radius r)."""
+    s = np.array([[x, y, z] for x in (-1, 1) for y in (-1, 1) for z in (-1, 1)], np.float64)
+    return centre + r * s
+
+
+def object_points(cfg: dict) -> np.ndarray:
+    """World-space points whose hull holds every object in every frame
+    (camera.fit = "auto" with [[scene.objects]]; manna.scene.framed_camera).
+
+    u = T q are an object's vertices under its transform (a built-in shape
+    at manna.scene.FIT_RESOLUTION).  Without keys or spin: the points u
+    themselves.  Spin alone: the cube about the pivot T's origin holding
+    the ball the vertices sweep.  With keys K_k = (t_k, A_k): at frame f
+    a vertex lies within sigma + tau of the interpolated translation t(f)
+    (sigma = max_k |A_k (u - T's origin)|, tau = max_k |A_k T's origin|:
+    the interpolated stretch is no longer than the keys' and the spin keeps
+    the distance to the pivot), and t(f) is linear between keys: the cubes
+    of half side sigma + tau about every t_k.  Conservative: a keyed or
+    spinning object is framed a little loosely."""
+    pts = []
+    for o in cfg["scene"]["objects"]:
+        name = o["mesh"]
+        mesh = make_builtin_fixed(name, FIT_RESOLUTION) if name in BUILTIN_SCENES else mesh_file(name)
+        used = np.zeros(len(mesh.positions), bool)
+        used[mesh.faces.ravel()] = True
+        t = np.eye(4) if o.get("transform") is None else np.asarray(o["transform"], np.float64)
+        with np.errstate(all="ignore"):
+            w = mesh.positions[used] @ t[3, :3] + t[3, 3]
+            u = mesh.positions[used] @ t[:3, :3].T + t[:3, 3]
+            if not np.all(w == 1.0):
+                u = u / w[:, None]
+            u = u[np.isfinite(u).all(axis=1)]
+            if not len(u):
+                continue
+            piv = t[:3, 3]
+            keys = o.get("keys") or []
+            spin = float(o["spin_deg_per_frame"])
+            if not keys:
+                pts.append(_cube(piv, float(np.linalg.norm(u - piv, axis=1).max())) if spin else u)
+                continue
+            km = np.array([k["transform"] for k in keys], np.float64)
+            sig = max(float(np.linalg.norm((u - piv) @ k[:3, :3].T, axis=1).max()) for k in km)
+            tau = max(float(np.linalg.norm(k[:3, :3] @ piv)) for k in km)
+            pts += [_cube(k[:3, 3], sig + tau) for k in km]
+    if not pts:
+        return np.zeros((0, 3))
+    p = np.concatenate(pts)
+    return p[np.isfinite(p).all(axis=1)]
 
 
 # --------------------------------------------------------------------------

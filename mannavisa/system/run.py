@@ -37,6 +37,7 @@ from visa.node import VisaNode
 
 from ..errors import ConfigError
 from ..output import write_png
+from ..stats import bottleneck
 from . import protocol as proto
 from .frames import RunScene, composite, composite_planes, image_name
 
@@ -527,14 +528,14 @@ class Run:
         fr_link = max((busy for _, _, busy in sched["links"]), default=0.0) / t if t > 0 else 0.0
         fr_visa = max((s["busy_s"] for s in chst.values()), default=0.0) / t if t > 0 else 0.0
         fr_manna = manna_end / t if t > 0 else 0.0
-        worst = max(chst.values(), key=lambda s: s["busy_s"], default=None)
+        fr_v = [{"busy": st["busy_s"] / t, "fb_stall": st["fb_stall_s"] / t} if t > 0 else
+                {"busy": 0.0, "fb_stall": 0.0} for st in chst.values()]
         self.per_frame.append({"frame": f, "virtual_time_s": t, "parameter_sets": n_psets,
                                "rm_entries": int(rows[~is_pset, 4].sum()),
                                "rm_loads": int(sum(s.get("rm_loads", 0) for s in chst.values())),
                                "link_bytes": int(rows[:, 3].sum()),
-                               "bottleneck": bottleneck(fr_link, fr_visa, fr_manna,
-                                                        worst["busy_s"] if worst else 0.0,
-                                                        worst["fb_stall_s"] if worst else 0.0),
+                               "bottleneck": bottleneck({"link": fr_link, "visa": fr_visa, "manna": fr_manna},
+                                                        fr_v, n_psets > 0),
                                "channels": {self.names[c]: {k: v for k, v in s.items()}
                                             for c, s in sorted(chst.items())}})
         if out_dir is None:
@@ -576,8 +577,7 @@ class Run:
         u_visa = max((v["busy"] for v in visa), default=0.0)
         u_manna = max((m["busy"] for m in manna), default=0.0)
         cand = {"link": u_link, "visa": u_visa, "manna": u_manna}
-        worst = max(visa, key=lambda v: v["busy"], default={"busy": 0.0, "fb_stall": 0.0})
-        bott = bottleneck(u_link, u_visa, u_manna, worst["busy"], worst["fb_stall"])
+        bott = bottleneck(cand, visa, self.psets > 0)
         used = self.topo.used_switches([self.topo.route(f"manna{k}", f"visa{c}")
                                         for k in range(self.n_nodes) for c in range(len(self.chans))])
         return {
@@ -593,21 +593,11 @@ class Run:
             "manna": manna,
             "wire_bytes": int(self.wire_bytes),
             "switches": {"total": len(self.topo.switches),
-                         "simulated": len(used)},
+                         "simulated": len(used), "topology": self.topo.kind},
             "startup_rm_entries": int(self.startup_rm_entries),
             "rm_entries_computed": int(sum(fr["rm_entries"] for fr in self.per_frame)),
             "per_frame": self.per_frame,
         }
-
-
-def bottleneck(u_link: float, u_visa: float, u_manna: float, visa_busy: float, visa_stall: float) -> str:
-    """The most utilised of link, visa, manna (ties: link); a VISA stalled
-    on the frame buffer more than half its busy time is "frame-buffer"."""
-    cand = {"link": u_link, "visa": u_visa, "manna": u_manna}
-    bott = max(cand, key=lambda k: (cand[k], k == "link"))
-    if bott == "visa" and visa_stall > 0.5 * visa_busy:
-        bott = "frame-buffer"
-    return bott
 
 
 def run(cfg: dict, transport, frames: int = 1, out_dir=None, progress: bool = False):
