@@ -65,7 +65,9 @@ def test_keys_lists_the_schema(capsys):
     assert main(["keys", "camera"]) == 0
     cam = capsys.readouterr().out
     assert cam.startswith("[camera]\n  fit = ") and "[scene]" not in cam
-    assert cam.count("\n      ") == sum(1 for p in SCHEMA if p.startswith("camera."))
+    # every camera key, and the keys of each camera.keys[] entry
+    assert cam.count("\n      ") == sum(1 + len(k.items or {}) for p, k in SCHEMA.items() if p.startswith("camera."))
+    assert "keys[].eye = (required)" in cam
     assert main(["keys", "camra"]) == 2
     assert "did you mean 'camera'?" in capsys.readouterr().err
 

@@ -21,6 +21,8 @@ from mannavisa.cli import main
 from mannavisa.config import config_from_text, load_config
 from mannavisa.system import protocol as proto
 from mannavisa.system.driver import FrameDriver
+from mannavisa.stats import RUN, complete
+from mannavisa.system.frames import RunScene, frame_warnings
 from mannavisa.system.run import run
 from network.host.transport import InprocTransport
 from network.host.wire import decode_envelope
@@ -43,7 +45,9 @@ B = obj("torus", 1.0, hue=200.0, material="{ka = 0.2, kd = 0.5, ks = 0.9, shinin
 
 
 def cfg_of(*objs: str, extra: str = "", sets=()) -> dict:
-    return config_from_text(SMALL + LIGHT + "".join(objs) + extra, "t.toml", sets)
+    """The objects seen by the schema's camera as given (camera.fit = off:
+    a scene and its parts under one camera)."""
+    return config_from_text(SMALL + LIGHT + "".join(objs) + extra, "t.toml", ["camera.fit=off", *sets])
 
 
 def render(cfg, frames=1):
@@ -81,6 +85,18 @@ def run_inproc(cfg, out, frames=2):
     return U.comparable(json.loads(json.dumps(stats))), U.read_pngs(out)
 
 
+def emb_run(cfgp, out, *sets, frames=2):
+    """run_inproc of a config file, its stats completed as the CLI's
+    (mannavisa.stats.complete): comparable with a `mannavisa run`."""
+    notes: list = []
+    cfg = load_config(cfgp, list(sets), notes)
+    out.mkdir()
+    stats, r = run(cfg, InprocTransport(), frames=frames, out_dir=out)
+    full = complete(stats, RUN, cfg, r.mesh, r.names, str(cfgp), list(sets), notes,
+                    frame_warnings(r.scene, stats["per_frame"]))
+    return U.comparable(json.loads(json.dumps(full))), U.read_pngs(out)
+
+
 def test_object_alone_and_in_a_scene_in_the_distributed_run(tmp_path):
     """The same through the distributed run (the objects' faces dealt to
     the MANNA nodes together): object A's pixels are those it has alone."""
@@ -98,8 +114,10 @@ def test_one_object_equals_the_single_mesh_form():
     """[[scene.objects]] with one object at the origin spinning about y is
     the [scene] form with scene.spin_deg_per_frame, pixel for pixel."""
     one = config_from_text(SMALL + LIGHT + '[[scene.objects]]\nmesh = "torus"\nspin_deg_per_frame = 7.0\n'
-                           "material = {ka = 0.1, kd = 0.7, ks = 0.5, shininess = 32.0}\n", "t.toml")
-    single = config_from_text(SMALL + LIGHT + '[scene]\nmesh = "torus"\nspin_deg_per_frame = 7.0\n', "t.toml")
+                           "material = {ka = 0.1, kd = 0.7, ks = 0.5, shininess = 32.0}\n", "t.toml",
+                           ["camera.fit=off"])
+    single = config_from_text(SMALL + LIGHT + '[scene]\nmesh = "torus"\nspin_deg_per_frame = 7.0\n', "t.toml",
+                              ["camera.fit=off"])
     for a, b in zip(render(one, 2), render(single, 2)):
         assert np.array_equal(a.image, b.image)
 
@@ -284,7 +302,7 @@ def mpi_run(cfgp, out, *sets, np_=3, frames=2, extra=()):
 def test_nine_materials_run_is_deterministic_at_any_process_count(tmp_path):
     cfgp = nine_cfg(tmp_path)
     cfg = load_config(cfgp, list(U.SMALL))
-    emb = run_inproc(cfg, tmp_path / "emb")
+    emb = emb_run(cfgp, tmp_path / "emb", *U.SMALL)
     same_runs(emb, mpi_run(cfgp, tmp_path / "np2", *U.SMALL, np_=2))
     fr = emb[0]["per_frame"]
     assert [f["rm_loads"] for f in fr] == [9, 2]
@@ -301,8 +319,7 @@ def test_nine_materials_run_is_deterministic_at_any_process_count(tmp_path):
 @pytest.mark.slow
 def test_nine_materials_run_on_three_processes(tmp_path):
     cfgp = nine_cfg(tmp_path)
-    same_runs(run_inproc(load_config(cfgp, list(U.SMALL)), tmp_path / "emb"),
-              mpi_run(cfgp, tmp_path / "np3", *U.SMALL, np_=3))
+    same_runs(emb_run(cfgp, tmp_path / "emb", *U.SMALL), mpi_run(cfgp, tmp_path / "np3", *U.SMALL, np_=3))
 
 
 def test_showroom_stereo_run_deterministic_and_animated(tmp_path):
@@ -310,7 +327,7 @@ def test_showroom_stereo_run_deterministic_and_animated(tmp_path):
     path, stereo) in one process and on 3 MPI processes, two frames, with
     --animate."""
     cfgp = U.config("showroom")
-    emb = run_inproc(load_config(cfgp, list(U.SMALL)), tmp_path / "emb")
+    emb = emb_run(cfgp, tmp_path / "emb", *U.SMALL)
     out = tmp_path / "np3"
     mpi = mpi_run(cfgp, out, *U.SMALL, extra=["--animate"])
     anim = {k: v for k, v in mpi[1].items() if k.startswith("animation-")}
@@ -409,3 +426,42 @@ def test_batch_phases_travel_and_are_checked():
     for bad in ([0], [1, 0], [0, 99]):
         with pytest.raises(ValueError, match="phases"):
             proto.encode_psets(0, 0, 1, 7, data, "default", None, bt, bad)
+
+
+# --------------------------------------------------------------------------
+# camera.fit with objects and camera paths
+
+def test_fit_auto_frames_every_object_in_every_frame():
+    """No camera.eye: camera.fit = auto frames all objects, the keyed and
+    the spinning ones over their whole motion (manna.objects.object_points)."""
+    keyed = obj("torus", 0.0, s=0.3, material="{ka = 0.2, kd = 0.5, ks = 0.1, shininess = 2.0}") + (
+        "[[scene.objects.keys]]\nframe = 0\ntransform = [[1, 0, 0, 3], [0, 1, 0, 0], [0, 0, 1, 0], [0, 0, 0, 1]]\n"
+        "[[scene.objects.keys]]\nframe = 20\n"
+        "transform = [[0, -1, 0, -2], [1, 0, 0, 2], [0, 0, 1, -1], [0, 0, 0, 1]]\n")
+    spin = obj("sphere", 1.5, s=0.5, spin_deg_per_frame=11.0, spin_axis="[0.0, 0.0, 1.0]")
+    notes: list = []
+    cfg = config_from_text(SMALL + LIGHT + A + B + keyed + spin, "t.toml", (), notes=notes)
+    assert cfg["camera"]["fit"] == "off" and any("camera framed" in n for n in notes)
+    assert cfg["camera"]["eye"] != [0.0, 0.0, 3.0]
+    sc = RunScene(cfg)
+    ch = sc.chans[0]
+    for f in range(0, 26, 5):
+        mesh, model = sc.objects.posed(cfg, f)
+        p = np.c_[mesh.positions, np.ones(len(mesh.positions))] @ (ch.proj @ ch.view @ model).T
+        assert (p[:, 3] > 0).all()
+        assert (np.abs(p[:, :3]) <= p[:, 3:]).all(), f"frame {f}: a vertex outside the view"
+    # the same scene with the camera as given sees less of it
+    off = config_from_text(SMALL + LIGHT + A + B + keyed + spin, "t.toml", ["camera.fit=off"])
+    assert off["camera"]["eye"] == [0.0, 0.0, 3.0]
+
+
+def test_camera_keys_keep_the_path_as_given():
+    path = ("[[camera.keys]]\nframe = 0\neye = [0.0, 0.0, 4.0]\ntarget = [0.0, 0.0, 0.0]\n"
+            "[[camera.keys]]\nframe = 10\neye = [4.0, 0.0, 0.0]\ntarget = [0.0, 0.0, 0.0]\n")
+    notes: list = []
+    cfg = config_from_text(SMALL + LIGHT + A + path, "t.toml", (), notes=notes)
+    assert cfg["camera"]["fit"] == "off" and not notes
+    assert camera_at(cfg, 10)[0] == [4.0, 0.0, 0.0]
+    cfg = config_from_text(SMALL + LIGHT + A + path, "t.toml", ["camera.fit=auto"], notes=notes)
+    assert camera_at(cfg, 0)[0] == [0.0, 0.0, 4.0]
+    assert notes == ["camera.fit = auto is ignored: camera.keys gives the camera of every frame"]
