@@ -73,9 +73,9 @@ FRAME_KEYS: dict[str, tuple[str, str]] = {
                          "white light, three under coloured light; frame 0's first loads included; "
                          "manna.rmplan); run: the maps loaded during the frame, a double-buffered next "
                          "frame's included; render: the maps the frame uses that were loaded for it"),
-    "link_bytes": ("run", "bytes the MANNA nodes sent on the crossbar links in the frame (parameter sets "
-                          "and RM blocks)"),
-    "bottleneck": ("run", "the frame's busiest resource (as `bottleneck` above, of the frame alone)"),
+    "link_bytes": ("both", "run: bytes the MANNA nodes sent on the crossbar links in the frame (parameter "
+                           "sets and RM blocks); render: null (no link modeled)"),
+    "bottleneck": ("both", "the frame's busiest resource (as `bottleneck` above, of the frame alone)"),
     "channels": ("both", "per channel name: the keys of `per_frame[].channels.NAME`"),
 }
 
@@ -184,10 +184,15 @@ def render_stats(cfg: dict, names: list[str], per_channel_frames: list[dict], me
         for n, st in fst.items():
             busy[n] += st["visa_time_s"]
             stall[n] += st["fb_stall_s"]
-        per_frame.append({"frame": f, "virtual_time_s": t,
-                          "parameter_sets": int(sum(st["parameter_sets"] for st in fst.values())),
+        n = int(sum(st["parameter_sets"] for st in fst.values()))
+        fv = [{"busy": st["visa_time_s"] / t if t else 0.0, "fb_stall": st["fb_stall_s"] / t if t else 0.0}
+              for st in fst.values()]
+        per_frame.append({"frame": f, "virtual_time_s": t, "parameter_sets": n,
                           "rm_entries": int(sum(st["rm_entries_computed"] for st in fst.values())),
                           "rm_loads": int(sum(st["rm_loads"] for st in fst.values())),
+                          "link_bytes": None,
+                          "bottleneck": bottleneck({"link": None, "visa": max((v["busy"] for v in fv), default=0.0),
+                                                    "manna": None}, fv, n > 0),
                           "channels": fst})
     total = float(sum(times))
     psets = int(sum(fr["parameter_sets"] for fr in per_frame))
