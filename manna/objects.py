@@ -309,8 +309,10 @@ def object_points(cfg: dict) -> np.ndarray:
     (sigma = max_k |A_k (u - T's origin)|, tau = max_k |A_k T's origin|:
     the interpolated stretch is no longer than the keys' and the spin keeps
     the distance to the pivot), and t(f) is linear between keys: the cubes
-    of half side sigma + tau about every t_k.  Conservative: a keyed or
-    spinning object is framed a little loosely."""
+    of half side sigma + tau about every t_k; keys that only translate: the
+    points (spin: the cubes of half side sigma about the pivots) at every
+    key.  Conservative: a keyed or spinning object is framed a little
+    loosely."""
     pts = []
     for o in cfg["scene"]["objects"]:
         name = o["mesh"]
@@ -334,6 +336,11 @@ def object_points(cfg: dict) -> np.ndarray:
                 continue
             km = np.array([k["transform"] for k in keys], np.float64)
             sig = max(float(np.linalg.norm((u - piv) @ k[:3, :3].T, axis=1).max()) for k in km)
+            if all(np.array_equal(k[:3, :3], km[0][:3, :3]) for k in km):
+                # keys that only translate: the poses' hull holds the motion
+                a = km[0][:3, :3]
+                pts += [_cube(a @ piv + k[:3, 3], sig) if spin else u @ a.T + k[:3, 3] for k in km]
+                continue
             tau = max(float(np.linalg.norm(k[:3, :3] @ piv)) for k in km)
             pts += [_cube(k[:3, 3], sig + tau) for k in km]
     if not pts:

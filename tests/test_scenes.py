@@ -439,6 +439,10 @@ def test_fit_auto_frames_every_object_in_every_frame():
         "[[scene.objects.keys]]\nframe = 20\n"
         "transform = [[0, -1, 0, -2], [1, 0, 0, 2], [0, 0, 1, -1], [0, 0, 0, 1]]\n")
     spin = obj("sphere", 1.5, s=0.5, spin_deg_per_frame=11.0, spin_axis="[0.0, 0.0, 1.0]")
+    slide = obj("torus", 0.0, s=0.4, spin_deg_per_frame=5.0) + (       # keys that only translate
+        "[[scene.objects.keys]]\nframe = 3\ntransform = [[1, 0, 0, 0], [0, 1, 0, -2], [0, 0, 1, 0], [0, 0, 0, 1]]\n"
+        "[[scene.objects.keys]]\nframe = 15\ntransform = [[1, 0, 0, -3], [0, 1, 0, 1], [0, 0, 1, 0], [0, 0, 0, 1]]\n")
+    spin += slide
     notes: list = []
     cfg = config_from_text(SMALL + LIGHT + A + B + keyed + spin, "t.toml", (), notes=notes)
     assert cfg["camera"]["fit"] == "off" and any("camera framed" in n for n in notes)
