@@ -73,39 +73,50 @@ def _distinct_per_block(faces: np.ndarray, nb: int, n_vertices: int) -> np.ndarr
     return np.bincount(key // max(n_vertices, 1), minlength=nb).astype(np.float64)
 
 
+def node_share(mesh, faces: np.ndarray, scene) -> tuple:
+    """A node's own share of the faces of scene (a manna.objects.Scene;
+    mesh: its combined mesh) as (parts, part_start, block_vertices): per
+    object its faces as a mesh of just the vertices they use (the node's
+    local memory holds no more than that), the part's first place in the
+    node's face order, and its distinct vertices per block of BLOCK faces
+    (the transform work)."""
+    faces = np.asarray(faces, np.int64)
+    if not scene.single:
+        # triangles grouped by map set (send order), each object's in
+        # the node's own order: an object's faces form one part
+        faces = faces[np.argsort(scene.face_rank[faces], kind="stable")]
+        obj = scene.face_object[faces]
+        cut = np.concatenate([[0], np.nonzero(np.diff(obj))[0] + 1, [len(faces)]])
+        groups = [(int(obj[a]), faces[a:b]) for a, b in zip(cut[:-1], cut[1:]) if b > a]
+    else:
+        groups = [(0, faces)]
+    parts, part_start, block_vertices = [], [], []
+    at = 0
+    for oi, fs in groups:
+        f = mesh.faces[fs]
+        uniq, inv = np.unique(f, return_inverse=True)
+        name = mesh.name if scene.single else scene.objects[oi].mesh.name
+        parts.append((oi, Mesh(mesh.positions[uniq], mesh.normals[uniq],
+                               inv.reshape(f.shape).astype(np.int32), name)))
+        nb = -(-len(fs) // BLOCK)
+        block_vertices.append(_distinct_per_block(inv.reshape(f.shape), nb, len(uniq)))
+        part_start.append(at)
+        at += len(fs)
+    return parts, part_start, block_vertices
+
+
 class MannaNode:
-    def __init__(self, node_id: int, faces: np.ndarray, mesh, cfg: dict, scene):
+    """share: node_share(mesh, faces, scene), if already computed."""
+
+    def __init__(self, node_id: int, faces: np.ndarray, mesh, cfg: dict, scene, share=None):
         """faces: the node's share of the scene's faces (indices into mesh,
         the combined mesh of scene, a manna.objects.Scene)."""
         self.id = node_id
         self.n_faces = len(faces)
         self.cfg = cfg
         self.scene = scene
-        faces = np.asarray(faces, np.int64)
-        if not scene.single:
-            # triangles grouped by map set (send order), each object's in
-            # the node's own order: an object's faces form one part
-            faces = faces[np.argsort(scene.face_rank[faces], kind="stable")]
-            obj = scene.face_object[faces]
-            cut = np.concatenate([[0], np.nonzero(np.diff(obj))[0] + 1, [len(faces)]])
-            groups = [(int(obj[a]), faces[a:b]) for a, b in zip(cut[:-1], cut[1:]) if b > a]
-        else:
-            groups = [(0, faces)]
-        # each part as a mesh of just the vertices it uses (the node's
-        # local memory holds no more than that)
-        self.parts, self.part_start, self.block_vertices = [], [], []
-        at = 0
-        for oi, fs in groups:
-            f = mesh.faces[fs]
-            uniq, inv = np.unique(f, return_inverse=True)
-            name = mesh.name if scene.single else scene.objects[oi].mesh.name
-            self.parts.append((oi, Mesh(mesh.positions[uniq], mesh.normals[uniq],
-                                        inv.reshape(f.shape).astype(np.int32), name)))
-            # distinct vertices per block of BLOCK faces (the transform work)
-            nb = -(-len(fs) // BLOCK)
-            self.block_vertices.append(_distinct_per_block(inv.reshape(f.shape), nb, len(uniq)))
-            self.part_start.append(at)
-            at += len(fs)
+        self.parts, self.part_start, self.block_vertices = (
+            share if share is not None else node_share(mesh, faces, scene))
         self.cost = MannaCost(cfg)
         self.batch = int(cfg["system"]["batch_size"])
         self.timeout = float(cfg["system"]["batch_timeout"])

@@ -8,26 +8,30 @@ import sys
 import time
 from pathlib import Path
 
-from manna.channels import channel_names
 from network.host.transport import InprocTransport, MPITransport
 from visa import paramset
-from visa.fast import kernel as visa_kernel
 
+from . import progress
 from .config import dump_config, keys_markdown, keys_table, load_config
 from .errors import INPUT_ERRORS, ConfigError, UserError, describe_error, user_message
 from .launch import (STATUS_ENV, clean_partial, launch, record_done, record_error, record_pid,
-                     set_orphan_cleanup, under_mpi)
+                     report_progress, set_orphan_cleanup, under_mpi)
 from .output import write_json, write_text
 from .provenance import version_line
+from .report import write_report
 from .rundir import prepare_out
 from .stats import RENDER, RUN, complete, render_stats, summary
 from .studies.accuracy import run_study
+from .studies import bands
+from .studies import constants as consts
 from .studies.bandwidth import bandwidth_study, check_points, knee, parse_sweep, sweep_points
 from .studies.bandwidth import summary as sweep_summary
 from .studies.paper import format_table, paper_rows
+from .studies.sensitivity import format_summary, sensitivity_study
 from .system.driver import render
-from .system.frames import frame_warnings, write_animations
+from .system.frames import frame_files, frame_warnings, write_animations
 from .system.run import run
+from .system.trace import Trace, parse_frames
 
 
 def _common(p: argparse.ArgumentParser):
@@ -46,6 +50,21 @@ def _animate(p: argparse.ArgumentParser):
                         "animated PNG, animation-<channel>.png (25 frames/s)")
 
 
+def _trace_opts(p: argparse.ArgumentParser):
+    p.add_argument("--trace", action="store_true",
+                   help="write the virtual timeline to DIR/trace.json (Chrome trace format: Perfetto, chrome://tracing)")
+    p.add_argument("--trace-frames", metavar="A:B", default=None,
+                   help="trace frames A to B-1 only (implies --trace)")
+
+
+def _trace_of(args):
+    """The Trace to fill (None without --trace); checks --trace-frames."""
+    if not (args.trace or args.trace_frames is not None):
+        return None
+    return Trace(parse_frames(args.trace_frames, args.frames),
+                 {"config": Path(args.config).name if args.config else None})
+
+
 #: what `mannavisa run` offers that a rank started by mpiexec cannot use
 NOT_UNDER_MPI = {
     "np": "the job's processes are mpiexec's -n",
@@ -60,6 +79,7 @@ def run_options(p: argparse.ArgumentParser, worker: bool = False):
     options only to say why they do not apply there."""
     _common(p)
     _animate(p)
+    _trace_opts(p)
     g = p.add_argument_group("ignored under mpiexec (each gets one warning line)") if worker else p
     helps = ({k: f"ignored: {v}" for k, v in NOT_UNDER_MPI.items()} if worker else
              {"np": "OS processes (default: channels + 1); under mpiexec: mpiexec's -n",
@@ -80,11 +100,18 @@ def build_parser() -> argparse.ArgumentParser:
                                    "the VISA alone (see `run` for MANNA and the network).")
     _common(r)
     _animate(r)
+    _trace_opts(r)
     r = sub.add_parser("run", help="distributed emulation: MANNA nodes + VISA renderers over the crossbar",
                        description="The distributed emulation in virtual time: MANNA nodes, the crossbar "
                                    "network and 1-4 VISA, on N OS processes under the bundled mpiexec "
                                    "(or under your own: mpiexec -n N python -m mannavisa.worker ...).")
     run_options(r)
+    r = sub.add_parser("report", help="DIR/report.html of a finished run: images, charts, topology, bottleneck",
+                       description="Write DIR/report.html for the --out directory of a finished "
+                                   "`mannavisa run`: one self-contained page (no network needed) with the "
+                                   "config, the images, each frame's virtual time by resource, the "
+                                   "utilisation of every resource, the topology and the bottleneck.")
+    r.add_argument("dir", help="the --out directory of a `mannavisa run`")
     r = sub.add_parser("keys", help="every config key: type, default, range, meaning",
                        description="List the config keys from the schema (docs/config.md is made "
                                    "from the same schema).")
@@ -105,28 +132,29 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--jobs", type=int, default=2, help="points run in parallel (default 2)")
     r = ssub.add_parser("paper", help="the paper's figures against the emulator's, measured now")
     r.add_argument("--json", action="store_true", help="print the rows as JSON")
+    r = ssub.add_parser("constants", help="every model constant with its provenance (paper, derived, assumed)")
+    r.add_argument("--json", action="store_true", help="print them as JSON")
+    r.add_argument("--markdown", action="store_true", help="print docs/models.md's tables")
+    r = ssub.add_parser("sensitivity", help="the assumed constants' ranges against the predicted figures: "
+                                            "results.csv, tornado charts, summary.json")
+    _common(r)
+    r.add_argument("--samples", type=int, default=32, help="seeded joint samples (default 32)")
+    r.add_argument("--seed", type=int, default=0, help="seed of the joint samples (default 0)")
+    r.add_argument("--jobs", type=int, default=2, help="points run in parallel (default 2)")
+    r.add_argument("--constant", dest="only", action="append", default=[], metavar="SECTION.KEY",
+                   help="sweep only this assumed constant (repeatable; default: every one)")
+    r.add_argument("--range", dest="ranges", action="append", default=[], metavar="SECTION.KEY=LO..HI",
+                   help="replace an assumed constant's plausible range (repeatable)")
     return ap
 
 
 def _load(args, notes: list | None = None):
-    """The command's config, with --frames checked."""
+    """The command's config, with --frames (and --trace-frames) checked."""
     cfg = load_config(args.config, args.overrides, notes)
     if args.frames < 1:
         raise UserError(f"--frames: must be at least 1, got {args.frames}")
+    _trace_of(args)
     return cfg
-
-
-def _first_compile_note() -> None:
-    """At a terminal, say why the first run of a checkout is slow: numba
-    compiles the kernels once (cache=True) into __pycache__ (or
-    NUMBA_CACHE_DIR); later runs load them."""
-    if not sys.stderr.isatty():
-        return
-    d = os.environ.get("NUMBA_CACHE_DIR")
-    where = Path(d) if d else Path(visa_kernel.__file__).parent / "__pycache__"
-    if not (where.is_dir() and any(where.rglob("kernel.render_batch-*.nbi"))):
-        _say("note", ["first run here: numba compiles the kernels once (a minute or two, longer on a "
-                      "busy machine); later runs start in seconds"])
 
 
 def _say(kind: str, lines) -> None:
@@ -152,9 +180,9 @@ def cmd_render(args) -> int:
     cfg = _load(args, notes)
     out = prepare_out(args.out, args.force)
     _say("note", notes)
-    _first_compile_note()
+    trace = _trace_of(args)
     t0 = time.perf_counter()
-    drv, _, per_frame = render(cfg, args.frames, out, progress=sys.stderr.isatty())
+    drv, _, per_frame = render(cfg, args.frames, out, progress=sys.stderr.isatty(), trace=trace)
     wall = time.perf_counter() - t0
     if args.animate:             # after the frames' wall time
         write_animations(cfg, out, args.frames, drv.scene.names, len(drv.scene.names) == 1)
@@ -163,20 +191,28 @@ def cmd_render(args) -> int:
                         paramset.record_size(cfg["visa"]["paramset_layout"]) + ext)
     stats = complete(base, RENDER, cfg, drv.mesh, drv.scene.names, args.config, args.overrides, notes,
                      frame_warnings(drv.scene, base["per_frame"]), wall, 1)
+    if trace is not None:
+        trace.write(Path(out) / "trace.json")
     _write_outputs(out, stats, cfg)
     return 0
 
 
 def _run_and_write(cfg, args, tp, notes=()) -> int:
     t0 = time.perf_counter()
-    stats, r = run(cfg, tp, frames=args.frames, out_dir=args.out,
-                   progress=tp.rank == 0 and sys.stderr.isatty())
+    trace = _trace_of(args) if tp.rank == 0 else None
+    bar = None
+    if progress.wanted(args.frames):
+        # under the bundled launcher, which draws it; not under an mpiexec of one's own
+        bar = report_progress if os.environ.get(STATUS_ENV) else not under_mpi()
+    stats, r = run(cfg, tp, frames=args.frames, out_dir=args.out, progress=bar, trace=trace)
     if tp.rank == 0:
         wall = time.perf_counter() - t0
         if args.animate:         # after the frames' wall time
             write_animations(cfg, args.out, args.frames, r.names, False)
         stats = complete(stats, RUN, cfg, r.mesh, r.names, args.config, args.overrides, notes,
                          frame_warnings(r.scene, stats["per_frame"]), wall, tp.size)
+        if trace is not None:
+            trace.write(Path(args.out) / "trace.json")
         _write_outputs(args.out, stats, cfg)
     return 0
 
@@ -194,7 +230,6 @@ def cmd_run(args) -> int:
     cfg = _load(args, notes)     # fail fast, before any process starts
     _no_lazy(cfg, args)
     prepare_out(args.out, args.force)
-    _first_compile_note()
     if args.embedded:
         _say("note", notes)
         return _run_and_write(cfg, args, InprocTransport(), notes)
@@ -206,19 +241,20 @@ def cmd_run(args) -> int:
         wargs.append("--animate")
     for o in args.overrides:
         wargs += ["--set", o]
+    if args.trace:
+        wargs.append("--trace")
+    if args.trace_frames is not None:
+        wargs += ["--trace-frames", args.trace_frames]
     rc = 1
+    bar = progress.FrameProgress(args.frames) if progress.wanted(args.frames) else None
     try:
-        rc = launch(wargs, np_, timeout=args.timeout)
+        rc = launch(wargs, np_, timeout=args.timeout, progress=bar)
     finally:
+        if bar is not None:
+            bar.close()
         if rc != 0:              # failed or interrupted: no temporary file, no half frame
-            clean_partial(args.out, _frame_files(cfg))
+            clean_partial(args.out, frame_files(cfg))
     return rc
-
-
-def _frame_files(cfg) -> list[str]:
-    """The image suffixes one frame of a run writes."""
-    extra = {"stereo": ["anaglyph"], "look-around": ["panorama"]}.get(cfg["system"]["output"], [])
-    return channel_names(cfg) + extra
 
 
 def _ignored(args, size: int) -> list[str]:
@@ -270,7 +306,7 @@ def cmd_run_worker(args) -> int:
     try:
         if launched:
             cfg = load_config(args.config, args.overrides, notes)
-        set_orphan_cleanup(args.out, _frame_files(cfg))
+        set_orphan_cleanup(args.out, frame_files(cfg))
         if tp.rank == 0:
             Path(args.out).mkdir(parents=True, exist_ok=True)
             if launched:
@@ -286,6 +322,12 @@ def cmd_run_worker(args) -> int:
             print(f"mannavisa: error: {msg}", file=sys.stderr, flush=True)
         tp.abort(1)
         return 1
+
+
+def cmd_report(args) -> int:
+    """mannavisa report DIR: DIR/report.html, self-contained."""
+    print(f"-> {write_report(args.dir)}")
+    return 0
 
 
 def cmd_keys(args) -> int:
@@ -343,7 +385,34 @@ def cmd_study_paper(args) -> int:
     return 0
 
 
+def cmd_study_constants(args) -> int:
+    """mannavisa study constants [--json | --markdown]."""
+    if args.json:
+        print(consts.dumps())
+    elif args.markdown:
+        print(consts.markdown(), end="")
+    else:
+        print(consts.text())
+    return 0
+
+
+def cmd_study_sensitivity(args) -> int:
+    """mannavisa study sensitivity CONFIG --out DIR [--samples N] [--seed S]."""
+    if args.samples < 0:
+        raise UserError(f"--samples: must be >= 0, got {args.samples}")
+    bands.assumed(args.only, args.ranges)              # fail fast on a bad constant or range
+    load_config(args.config, args.overrides)
+    out = prepare_out(args.out, args.force)
+    s = sensitivity_study(args.config, out, args.overrides, samples=args.samples, seed=args.seed,
+                          frames=args.frames, jobs=args.jobs, only=args.only, ranges=args.ranges,
+                          progress=sys.stderr.isatty())
+    print(format_summary(s))
+    print(f"-> {out}/results.csv, summary.json, tornado-*.png")
+    return 0
+
+
 def main(argv=None) -> int:
+    progress.announce_compiles()
     ap = build_parser()
     args = ap.parse_args(argv)
     try:
@@ -351,8 +420,8 @@ def main(argv=None) -> int:
             return cmd_render(args)
         if args.cmd == "run":
             return cmd_run(args)
-        if args.cmd == "keys":
-            return cmd_keys(args)
+        if args.cmd == "report":
+            return cmd_report(args)
         if args.cmd == "keys":
             return cmd_keys(args)
         if args.cmd == "study" and args.study == "accuracy":
@@ -361,6 +430,10 @@ def main(argv=None) -> int:
             return cmd_study_bandwidth(args)
         if args.cmd == "study" and args.study == "paper":
             return cmd_study_paper(args)
+        if args.cmd == "study" and args.study == "constants":
+            return cmd_study_constants(args)
+        if args.cmd == "study" and args.study == "sensitivity":
+            return cmd_study_sensitivity(args)
     except INPUT_ERRORS as e:
         print(f"mannavisa: error: {user_message(e)}", file=sys.stderr)
         return getattr(e, "exit_code", UserError.exit_code)

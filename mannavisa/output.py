@@ -2,6 +2,7 @@
 rename, so a reader never sees a half-written PNG or JSON."""
 from __future__ import annotations
 
+import csv
 import io
 import json
 import os
@@ -111,3 +112,19 @@ def write_apng(path, images, frame_ms: int = ANIMATION_FRAME_MS):
                 compress_level=1)
     data = buf.getvalue()
     atomic_write(path, lambda f: f.write(data))
+
+
+def _exact(v):
+    return repr(v) if isinstance(v, float) else v
+
+
+def write_csv(path, cols, rows: list[dict], cell=_exact, lineterminator: str = "\r\n"):
+    """rows (dicts) under the columns cols, written atomically; each cell
+    through cell() (default: a float as its repr, exact), a missing cell
+    empty."""
+    buf = io.StringIO(newline="")
+    w = csv.DictWriter(buf, fieldnames=list(cols), extrasaction="ignore", lineterminator=lineterminator)
+    w.writeheader()
+    for r in rows:
+        w.writerow({c: cell(r[c]) if c in r else "" for c in cols})
+    write_text(path, buf.getvalue())

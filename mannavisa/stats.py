@@ -19,6 +19,10 @@ SCHEMA_VERSION = 1
 
 RENDER, RUN = "render", "run"
 
+#: the parts of a frame's time, per_frame[].time_by_resource_s (named as
+#: the bottlenecks): what the VISA that finished the frame last was doing
+SPLIT_KEYS = ("manna", "link", "visa", "frame-buffer")
+
 #: key -> (type, meaning); "render:" / "run:" say where the two differ
 TOP_KEYS: dict[str, tuple[str, str]] = {
     "schema": ("integer", f"layout version of this file ({SCHEMA_VERSION})"),
@@ -76,6 +80,8 @@ FRAME_KEYS: dict[str, tuple[str, str]] = {
     "link_bytes": ("both", "run: bytes the MANNA nodes sent on the crossbar links in the frame (parameter "
                            "sets and RM blocks); render: null (no link modeled)"),
     "bottleneck": ("both", "the frame's busiest resource (as `bottleneck` above, of the frame alone)"),
+    "time_by_resource_s": ("both", "where the frame's time went, s: the keys of "
+                                   "`per_frame[].time_by_resource_s`"),
     "channels": ("both", "per channel name: the keys of `per_frame[].channels.NAME`"),
 }
 
@@ -88,6 +94,17 @@ PROVENANCE_KEYS: dict[str, tuple[str, str]] = {
     "config": ("table", "the resolved config: every key, the framed camera included (config.toml holds "
                         "the same as TOML)"),
 }
+
+#: per_frame[].time_by_resource_s: key -> meaning (they sum to the frame's virtual_time_s)
+TIME_BY_RESOURCE: dict[str, str] = {
+    "manna": "the VISA that finished last waited for a batch MANNA was still computing, and the time "
+             "after it finished while a MANNA node still computed (render: 0)",
+    "link": "it waited for a batch on its way over the links, and the time after it finished while a "
+            "link was still busy (render: 0)",
+    "visa": "it rendered, loaded RM maps or initialised the FCM (its busy time less the bank stalls)",
+    "frame-buffer": "it stalled on the frame-buffer banks",
+}
+assert tuple(TIME_BY_RESOURCE) == SPLIT_KEYS
 
 #: per_frame[].channels.NAME: key -> (commands, meaning)
 CHANNEL_KEYS: dict[str, tuple[str, str]] = {
@@ -129,6 +146,7 @@ CHANNEL_KEYS: dict[str, tuple[str, str]] = {
     "fb_stall_s": ("both", "time the pipeline waited for a frame-buffer bank, s"),
     "fcm_init_entries": ("both", "frame counter memory entries re-initialised after the frame"),
     "fcm_init_s": ("both", "time of that re-initialisation, s"),
+    "pipeline_drain_s": ("both", "time the 20-stage RGB pipeline took to drain at the frame's end, s"),
     "rm_entries_loaded": ("both", "reflectance-map entries loaded into the VISA"),
     "rm_cells_addressed": ("both", "distinct reflectance-map cells the pixels addressed"),
     "rm_entries_computed": ("render", "reflectance-map entries computed for the frame"),
@@ -180,6 +198,8 @@ def render_stats(cfg: dict, names: list[str], per_channel_frames: list[dict], me
     stall = {n: 0.0 for n in names}
     for f, fst in enumerate(per_channel_frames):
         t = max((st["visa_time_s"] for st in fst.values()), default=0.0)
+        last = max(fst.values(), key=lambda st: st["visa_time_s"], default={})
+        fb = min(last.get("fb_stall_s", 0.0), t)
         times.append(t)
         for n, st in fst.items():
             busy[n] += st["visa_time_s"]
@@ -193,6 +213,8 @@ def render_stats(cfg: dict, names: list[str], per_channel_frames: list[dict], me
                           "link_bytes": None,
                           "bottleneck": bottleneck({"link": None, "visa": max((v["busy"] for v in fv), default=0.0),
                                                     "manna": None}, fv, n > 0),
+                          "time_by_resource_s": {"manna": 0.0, "link": 0.0, "visa": t - fb,
+                                                 "frame-buffer": fb},
                           "channels": fst})
     total = float(sum(times))
     psets = int(sum(fr["parameter_sets"] for fr in per_frame))

@@ -9,6 +9,7 @@ import argparse
 import sys
 
 from .cli import cmd_run_worker, run_options
+from .progress import announce_compiles
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -23,6 +24,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv=None) -> int:
+    announce_compiles()
     args = build_parser().parse_args(sys.argv[1:] if argv is None else argv)
     return cmd_run_worker(args)
 

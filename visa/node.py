@@ -1,11 +1,22 @@
 """A VISA renderer process's role: one channel's rendering processor fed
 by the messages the network model delivered, in arrival order.
 
-Queueing: a batch starts when it has arrived and the previous one is done
-(the input FIFO is deep enough to absorb a frame: no back-pressure onto
-the link).  Reflectance maps arriving in a frame are
-loaded (one RM word per 25 ns clock) into the RM bank the next frame
-will use, while this frame shades from the other bank.
+Queueing: the scanline initializer takes a batch's first parameter set
+when the batch has arrived (the input FIFO is deep enough to absorb a
+frame: no back-pressure onto the link).  Reflectance maps arriving in a
+frame are loaded (one RM word per pipeline clock, t_pixel) into the RM
+bank the next frame will use, while this frame shades from the other
+bank; the input takes no parameter set meanwhile.
+
+Each frame leaves its timeline in ``VisaNode.timeline``: one row per
+interval of the VISA's virtual clock, (kind, start ps, end ps, count,
+delivery), in time order: triangle batches rendered (count: parameter
+sets), waits for a delivery that has not arrived, RM loads (count: RM
+entries) and, at the frame's end, the RGB pipeline's drain (count:
+stages) and the Z-filter's FCM segment init (count: entries), both with
+delivery -1.  The times
+are the model's own: the kernel reports the time it reached each batch's
+gate.
 """
 from __future__ import annotations
 
@@ -16,12 +27,18 @@ from .errors import ParamsetError
 from .renderer import PS, VisaRenderer
 
 
+#: kinds of the timeline's intervals
+TL_TRIANGLES, TL_WAIT, TL_RM_LOAD, TL_FCM_INIT, TL_DRAIN = range(5)
+TIMELINE_COLUMNS = 5        # kind, start ps, end ps, count, delivery index
+
+
 class VisaNode:
-    def __init__(self, channel: int, name: str, cfg: dict, lighting):
+    def __init__(self, channel: int, name: str, cfg: dict, lighting, shade: bool = True):
         self.channel, self.name = channel, name
-        self.r = VisaRenderer(cfg, lighting)
+        self.r = VisaRenderer(cfg, lighting, shade)
         self.busy = 0.0
         self.stall = 0.0
+        self.timeline = np.zeros((0, TIMELINE_COLUMNS), np.int64)
 
     def frame(self, items, next_slot: int = 3) -> dict:
         """items: [(arrival_s, kind, body)] in arrival order; kind "pset" with
@@ -67,9 +84,7 @@ class VisaNode:
         [(slot, lighting)]}, the lighting registers of modes 2-4 per slot."""
         r = self.r
         self.r.fb.clear_back()                                  # r.begin_frame()
-        r.t = 0
-        r.bank_ring[:] = 0
-        r.bank_last[:] = 0
+        r.restart_clock()
         order = np.argsort(arrival, kind="stable")
         a_ps = np.rint(arrival / PS).astype(np.int64)       # == int(round(arrival / PS))
         busy = 0
@@ -93,16 +108,20 @@ class VisaNode:
                 slot[i], lph[i] = sl, lp
         n_loaded = 0
         n_reloaded = 0
+        tl = []
 
         def load(i):
             nonlocal busy, n_loaded, n_reloaded
             a = int(a_ps[i])
             if r.t < a:
+                tl.append([[TL_WAIT, r.t, a, 0, i]])
                 r.t = a
             m = maps[int(i)]
             r.load_rm(int(slot[i]), m)
             dt = int(m.size) * r.t_pix                  # one RM word per clock
+            tl.append([[TL_RM_LOAD, r.t, r.t + dt, int(m.size), i]])
             r.t += dt
+            r.hold_input()
             busy += dt
             n_loaded += int(m.shape[0])
             if lph[i] > 0:
@@ -123,11 +142,16 @@ class VisaNode:
             for j in range(len(bounds) - 1):
                 seg = sel[bounds[j] + 1:bounds[j + 1]]
                 if len(seg):
-                    busy += self._render(src, stream[seg], start[seg], count[seg], a_ps[seg])
+                    busy += self._render(src, seg, stream[seg], start[seg], count[seg], a_ps[seg], tl)
                 if j < len(bounds) - 2:
                     load(int(sel[bounds[j + 1]]))
+        t_init = r.t
         st = r.end_frame()
-        busy += st["fcm_init_entries"] * r.t_pix
+        busy += (st["fcm_init_entries"] + r.rgb_stages) * r.t_pix
+        t_drained = t_init + r.rgb_stages * r.t_pix
+        tl.append([[TL_DRAIN, t_init, t_drained, r.rgb_stages, -1],
+                   [TL_FCM_INIT, t_drained, r.t, st["fcm_init_entries"], -1]])
+        self.timeline = np.concatenate([np.asarray(x, np.int64).reshape(-1, TIMELINE_COLUMNS) for x in tl])
         st["end_s"] = r.t * PS
         st["busy_s"] = busy * PS
         st["rm_loads"] = n_loaded
@@ -137,10 +161,32 @@ class VisaNode:
         self.stall += st["fb_stall_s"]
         return st
 
-    def _render(self, src, stream, start, count, arrival) -> int:
+    def _render(self, src, seg, stream, start, count, arrival, tl) -> int:
+        """Render the batches seg (delivery indices) in one kernel call;
+        their waits and batches go to the timeline tl."""
         fields, side, gate = src.gather(stream, start, count, arrival)
         dt = self.r.render(None, side, fields=fields, gate=gate)
+        if self.r.last_reached is not None:
+            tl.append(_batch_rows(seg, count, arrival, self.r.last_reached, self.r.t))
         return dt - self.r.last_idle
+
+
+def _batch_rows(seg, count, arrival, reached, t_end) -> np.ndarray:
+    """Timeline rows of batches rendered in one kernel call: batch b was
+    reached at reached[first_b], starts at max(that, arrival_b) (waiting
+    in between) and ends where the next batch is reached."""
+    keep = count > 0
+    seg, count, arrival = seg[keep], count[keep], arrival[keep]
+    first = np.cumsum(count) - count
+    r = reached[first]
+    begin = np.maximum(r, arrival)
+    end = np.append(r[1:], t_end)
+    rows = np.zeros((2 * len(seg), TIMELINE_COLUMNS), np.int64)
+    rows[0::2] = np.stack([np.full(len(seg), TL_WAIT), r, arrival, np.zeros(len(seg), np.int64), seg], 1)
+    rows[1::2] = np.stack([np.full(len(seg), TL_TRIANGLES), begin, end, count, seg], 1)
+    keep = np.ones(len(rows), bool)
+    keep[0::2] = arrival > r             # a wait only where the batch was late
+    return rows[keep]
 
 
 class _Sources:

@@ -20,6 +20,7 @@ from visa.shading import METHODS
 
 from ..output import write_png
 from .frames import RunScene, image_name
+from .trace import trace_render_frame
 
 #: geometry stats every frame record starts with, in this order
 STAT_KEYS = ("triangles_in", "culled", "outside", "clipped", "nonfinite", "degenerate", "empty",
@@ -37,6 +38,7 @@ class ChannelFrame:
     out: NodeOutput
     coverage: np.ndarray | None = None  # (H, W) bool
     depth: np.ndarray | None = None     # (H, W) z-memory where covered (24-bit, smaller is nearer)
+    clock_ps: tuple = (0, 0, 0)         # VISA clock at the frame's start, render end, frame end
 
 
 class FrameDriver:
@@ -49,6 +51,8 @@ class FrameDriver:
     lazy: compute only the map cells a frame's triangles can address
         (None: visa.rm_lazy, for the reflectance-map method only).
     coverage: also return each frame's written-pixel mask and its z.
+    shade: False for timing only (no colour, no reflectance maps: every
+        count and virtual time is the same, the image is background).
 
     Reflectance maps follow the plan of manna.rmplan: the loads a frame
     needs before it starts (double-buffered, or frame 0's) are made at its
@@ -58,16 +62,16 @@ class FrameDriver:
     """
 
     def __init__(self, cfg: dict, mesh=None, channels: int | None = None, rm: str = "always",
-                 lazy: bool | None = None, coverage: bool = False):
+                 lazy: bool | None = None, coverage: bool = False, shade: bool = True):
         self.cfg = cfg
         method = METHODS[cfg["visa"]["shading"]]
-        self.load_maps = rm == "always" or method.uses_rm
-        self.lazy = bool(cfg["visa"]["rm_lazy"] if lazy is None else lazy) and method.uses_rm
+        self.load_maps = shade and (rm == "always" or method.uses_rm)
+        self.lazy = bool(cfg["visa"]["rm_lazy"] if lazy is None else lazy) and method.uses_rm and shade
         # a lazy map is computed (and loaded) every frame
         self.scene = RunScene(cfg, mesh, every_frame=True if self.lazy else None)
         self.mesh = self.scene.mesh
         self.chans = self.scene.chans[:channels]
-        self.visas = {c.name: VisaRenderer(cfg, self.scene.lightings[c.name]) for c in self.chans}
+        self.visas = {c.name: VisaRenderer(cfg, self.scene.lightings[c.name], shade) for c in self.chans}
         objs = self.scene.objects
         self.parts = [(i, objs.objects[i].mesh) for i in objs.order]
         self.coverage = coverage
@@ -82,6 +86,7 @@ class FrameDriver:
         ch, plan = fs.chan(c.name), fs.plans[c.name]
         vr = self.visas[c.name]
         vr.begin_frame()
+        t_start = vr.t
         if objs.n_sets == 1:
             vr.set_lighting(ch.lightings[0])       # follows the camera (path)
         out, counts = parts_frame(self.parts, objs, self.cfg, ch, fs.models)
@@ -111,6 +116,7 @@ class FrameDriver:
             loads["all"] += ld.k
             if charge:
                 vr.t += int(maps.size) * vr.t_pix      # one RM word per clock
+                vr.hold_input()                          # the input waits for the load
                 loads["reload"] += ld.k if ld.phase > 0 else 0
 
         for ld in plan.early:
@@ -132,6 +138,7 @@ class FrameDriver:
                     vr.render(out.packed, out.side)
                 else:
                     vr.render(out.packed[a:b], None if out.side is None else out.side[a:b])
+        t_render = vr.t
         cov = depth = None
         if self.coverage:
             h, w = vr.height, vr.width
@@ -146,17 +153,18 @@ class FrameDriver:
         st["rm_loads"] = loads["all"]
         st["rm_reloads"] = loads["reload"]
         st["rm_phases"] = plan.n_phases
-        st["visa_time_s"] = vr.t * PS
+        st["visa_time_s"] = (vr.t - t_start) * PS      # the clock runs on from frame to frame
         img = vr.image().copy()
         st["wall_s"] = time.perf_counter() - t0
-        return ChannelFrame(c.name, img, st, out, cov, depth)
+        return ChannelFrame(c.name, img, st, out, cov, depth, (t_start, t_render, vr.t))
 
 
-def render(cfg: dict, frames: int = 1, out_dir=None, progress=False):
+def render(cfg: dict, frames: int = 1, out_dir=None, progress=False, trace=None):
     """Render `frames` frames of every channel; returns (driver, images,
     stats): images {channel: last image}, stats one {channel: stats} per
     frame.  Files (when out_dir): frame%04d.png for one channel, else
-    frame%04d-<channel>.png."""
+    frame%04d-<channel>.png.  trace: a system.trace.Trace to fill with the
+    traced frames."""
     drv = FrameDriver(cfg)
     per_frame = []
     images = {}
@@ -166,11 +174,14 @@ def render(cfg: dict, frames: int = 1, out_dir=None, progress=False):
     one = len(drv.chans) == 1
     for f in it:
         fst = {}
-        for cf in drv.frame(f):
+        cfs = drv.frame(f)
+        for cf in cfs:
             fst[cf.name] = cf.stats
             images[cf.name] = cf.image
             if out_dir is not None:
                 write_png(Path(out_dir) / image_name(f, None if one else cf.name), cf.image)
+        if trace is not None and trace.traced(f):
+            trace_render_frame(trace, f, [(cf.name, cf.clock_ps, cf.stats) for cf in cfs])
         per_frame.append(fst)
     return drv, images, per_frame
 

@@ -20,26 +20,28 @@ import math
 import os
 import signal
 import time
+import weakref
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import numpy as np
-from tqdm import tqdm
 
-from manna.node import MannaNode, split_faces
+from manna.node import MannaNode, node_share, split_faces
 from network.errors import WireError
 from network.host.wire import (MAX_ENVELOPE_BYTES, decode_envelope, encode_envelope, pack_array,
                                unpack_array)
 from network.model.links import HORIZON_TICKS, TICK, NetworkModel
 from network.model.topology import Topology
 from visa import paramset
-from visa.node import VisaNode
+from visa.node import TIMELINE_COLUMNS, TL_DRAIN, VisaNode
 
 from ..errors import ConfigError
 from ..output import write_png
-from ..stats import bottleneck
+from ..progress import FrameProgress
+from ..stats import CHANNEL_KEYS, bottleneck
 from . import protocol as proto
 from .frames import RunScene, composite, composite_planes, image_name
+from .trace import RunFrame, to_ps, trace_end
 
 
 def _fault_hook(rank: int, frame: int):
@@ -98,24 +100,54 @@ def _check_schedule(sched, n_chan):
         raise _bad(who, "bad network end time")
 
 
+#: a VISA rank's statistics of one frame: the stats.json channel keys the
+#: run writes (mannavisa/stats.py), times (``_s``) float seconds, counts ints
+_STAT_KEYS = {k for k, (by, _) in CHANNEL_KEYS.items() if by in ("both", "run")}
+STAT_TIMES = tuple(sorted(k for k in _STAT_KEYS if k.endswith("_s")))
+STAT_COUNTS = tuple(sorted(_STAT_KEYS - set(STAT_TIMES)))
+
+
 def _check_result(r, body, n_chan, npix):
     who = f"rank {r}"
     for c in body["channels"]:
-        if not (isinstance(c, dict) and {"channel", "stats", "image", "planes"} <= set(c)
+        if not (isinstance(c, dict) and {"channel", "stats", "image", "planes", "timeline"} <= set(c)
                 and type(c["channel"]) is int and 0 <= c["channel"] < n_chan
                 and isinstance(c["stats"], dict) and isinstance(c["planes"], list)):
             raise _bad(who, "malformed channel result")
         st = c["stats"]
-        for k in ("end_s", "busy_s", "fb_stall_s"):
-            v = st.get(k)
-            if not (isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) and v >= 0):
+        if set(st) != _STAT_KEYS:
+            odd = sorted(map(str, set(st) ^ _STAT_KEYS))
+            raise _bad(who, f"channel result with statistics {', '.join(odd)[:80]} "
+                            f"{'missing or unexpected' if len(odd) > 1 else ('unexpected' if odd[0] in st else 'missing')}")
+        for k in STAT_COUNTS:
+            v = st[k]
+            if not (type(v) is int and 0 <= v < (1 << 62)):
                 raise _bad(who, f"channel result without a valid {k}")
+        for k in STAT_TIMES:
+            v = st[k]
+            if not (type(v) is float and math.isfinite(v) and 0 <= v < HORIZON_TICKS * TICK):
+                raise _bad(who, f"channel result without a valid {k}")
+        if st["busy_s"] > st["end_s"]:
+            raise _bad(who, "channel result busy for longer than its frame")
         pl = c["planes"]
         if not all(type(x) is int and 0 <= x < 3 for x in pl) or len(set(pl)) != len(pl):
             raise _bad(who, "bad image planes in a channel result")
         img = c["image"]
         if img is not None and not (isinstance(img, bytes) and len(img) == npix * len(pl)):
             raise _bad(who, "channel image of the wrong size")
+
+
+def _check_timeline(r, tl, n_deliveries):
+    """A VISA's timeline of the frame: time-ordered intervals of known
+    kinds, each naming one of its deliveries (or none)."""
+    who = f"rank {r}"
+    if tl.dtype != np.int64 or tl.ndim != 2 or tl.shape[1] != TIMELINE_COLUMNS:
+        raise _bad(who, f"VISA timeline of shape {tl.shape}, expected (N, {TIMELINE_COLUMNS})")
+    if len(tl) and ((tl[:, 0] < 0).any() or (tl[:, 0] > TL_DRAIN).any() or (tl[:, 1] < 0).any()
+                    or (tl[:, 2] < tl[:, 1]).any() or (tl[:, 2] >= HORIZON_TICKS).any()
+                    or (tl[1:, 1] < tl[:-1, 2]).any() or (tl[:, 3] < 0).any()
+                    or (tl[:, 4] < -1).any() or (tl[:, 4] >= n_deliveries).any()):
+        raise _bad(who, "VISA timeline with an interval out of order or out of range")
 
 
 def placement(n_nodes: int, n_chan: int, size: int):
@@ -135,16 +167,38 @@ def placement(n_nodes: int, n_chan: int, size: int):
 
 IDLE_SLEEP_S = 0.0002       # polling interval of a rank waiting for the others
 
+#: id(mesh) -> (the mesh, {(nodes, node): node_share}): the runs of a study
+#: that share one mesh object (Run(mesh=...)) split it once; the entry goes
+#: with the mesh.  The key is the scene's combined mesh: the single-mesh
+#: form's own mesh, or a multi-object scene's concatenation, made afresh
+#: for each manna.objects.Scene (so its shares never outlive their scene)
+_SHARES: dict = {}
+
+
+def _node_share(scene, n_nodes: int, k: int, faces):
+    mesh = scene.mesh
+    ent = _SHARES.get(id(mesh))
+    if ent is None or ent[0]() is not mesh:
+        ent = _SHARES[id(mesh)] = (weakref.ref(mesh), {})
+        weakref.finalize(mesh, _SHARES.pop, id(mesh), None)
+    per = ent[1]
+    if (n_nodes, k) not in per:
+        per[(n_nodes, k)] = node_share(mesh, faces, scene)
+    return per[(n_nodes, k)]
+
 
 class Run:
-    def __init__(self, cfg: dict, transport):
+    """shade False: timing only (the VISAs compute no colour; studies that
+    need no image).  mesh: the scene's mesh, if already loaded."""
+
+    def __init__(self, cfg: dict, transport, shade: bool = True, mesh=None):
         if cfg["visa"]["rm_lazy"]:
             raise ConfigError("visa.rm_lazy: only `mannavisa render` computes lazy maps; a "
                               "distributed run computes each frame's map one frame ahead, "
                               "before the frame's triangles are known")
         self.cfg, self.tp = cfg, transport
         self.rank, self.size = transport.rank, transport.size
-        self.scene = RunScene(cfg)
+        self.scene = RunScene(cfg, mesh)
         self.mesh = self.scene.mesh
         self.chans = self.scene.chans
         self.names = self.scene.names
@@ -153,11 +207,15 @@ class Run:
         self.n_nodes = int(sysc["manna_nodes"])
         self.node_rank, self.visa_rank = placement(self.n_nodes, len(self.chans), self.size)
         ranges = split_faces(len(self.mesh.faces), self.n_nodes)
-        self.nodes = {k: MannaNode(k, ranges[k], self.mesh, cfg, self.scene.objects)
+        self.nodes = {k: MannaNode(k, ranges[k], self.mesh, cfg, self.scene.objects,
+                                   _node_share(self.scene.objects, self.n_nodes, k, ranges[k])
+                                   if mesh is not None else None)
                       for k in range(self.n_nodes) if self.node_rank[k] == self.rank}
-        self.visas = {c: VisaNode(c, self.chans[c].name, cfg, self.lightings[self.chans[c].name])
+        self.visas = {c: VisaNode(c, self.chans[c].name, cfg, self.lightings[self.chans[c].name], shade)
                       for c in range(len(self.chans)) if self.visa_rank[c] == self.rank}
-        self.topo = Topology.build(sysc["topology"], self.n_nodes, len(self.chans))
+        self.topo = Topology.build(sysc["topology"], self.n_nodes, len(self.chans),
+                                   nodes_per_cluster=int(sysc["nodes_per_cluster"]),
+                                   grow=bool(sysc["grow_clusters"]))
         self.net = NetworkModel(self.topo, float(sysc["link_bandwidth"]), float(sysc["link_latency"]))
         self.layout = cfg["visa"]["paramset_layout"]
         self.rm_size = int(cfg["visa"]["rm_size"])
@@ -176,6 +234,9 @@ class Run:
         self.routes_used = set()
         self._writer = None         # background PNG writer (thread), started on first use
         self._pending = []
+        self.trace = None           # rank 0: a system.trace.Trace to fill, if tracing
+        self._t_ps = 0              # virtual time at the start of the frame, ps
+        self._links_seen = set()
 
     def _startup_rm(self):
         """Maps of frame 0 are computed and loaded before the first frame
@@ -326,7 +387,8 @@ class Run:
                 self.images[self.names[c]] = img
                 if out_dir is not None:
                     self._write(Path(out_dir) / image_name(f, self.names[c]), img)
-                res = {"channel": c, "stats": st, "image": None, "planes": []}
+                res = {"channel": c, "stats": st, "image": None, "planes": [],
+                       "timeline": pack_array(vn.timeline)}
                 planes = need.get(self.names[c], [])
                 if planes:
                     res["image"] = np.ascontiguousarray(img[..., planes]).tobytes()
@@ -489,19 +551,27 @@ class Run:
             for n in self.net.link_names:
                 links.append([n, int(res.link_bytes[n]), float(busy[n])])
         self._frame_rows = rows
+        self._frame_ready = ready
         self._frame_manna = manna
+        self._frame_net = res
         return encode_envelope("schedule", 0, {"channels": chans, "links": links,
                                                "net_end": float(res.end_time) if res else 0.0})
 
     def _collect(self, f, sched, res, out_dir):
         chst = {}
         parts = {}
+        timelines = {}
         d = self.cfg["display"]
         h, w = int(d["height"]), int(d["width"])
+        rows = self._frame_rows
+        delivered = {c: np.nonzero(rows[:, 2] == c)[0] for c in range(len(self.chans))}
         for r, data in enumerate(res):
             body = decode_envelope(data, "result", f"rank {r}").body
             _check_result(r, body, len(self.chans), h * w)
             for c in body["channels"]:
+                tl = unpack_array(c["timeline"], f"rank {r}")
+                _check_timeline(r, tl, len(delivered[c["channel"]]))
+                timelines[c["channel"]] = tl
                 chst[c["channel"]] = c["stats"]
                 if c.get("image") is not None:
                     parts[c["channel"]] = (c["planes"], np.frombuffer(c["image"], np.uint8).reshape(
@@ -518,7 +588,6 @@ class Run:
         for name, b, busy in sched["links"]:
             self.link_bytes[name] = self.link_bytes.get(name, 0) + b
             self.link_busy[name] = self.link_busy.get(name, 0.0) + busy
-        rows = self._frame_rows
         is_pset = rows[:, 5] == 0
         n_psets = int(rows[is_pset, 4].sum())
         self.psets += n_psets
@@ -530,12 +599,22 @@ class Run:
         fr_manna = manna_end / t if t > 0 else 0.0
         fr_v = [{"busy": st["busy_s"] / t, "fb_stall": st["fb_stall_s"] / t} if t > 0 else
                 {"busy": 0.0, "fb_stall": 0.0} for st in chst.values()]
+        # the frame's timeline: where its time went, and the trace
+        fr = RunFrame(rows, self._frame_ready, self._frame_manna, self._frame_net, timelines,
+                      delivered, self.names)
+        split = fr.split({c: to_ps(s["fb_stall_s"]) for c, s in chst.items()})
+        if self.trace is not None and self.trace.traced(f):
+            fr.trace(self.trace, f, self._t_ps, self._links_seen, split)
+            if f + 1 == self.trace.frames.stop:
+                trace_end(self.trace, self._t_ps + fr.end, self._links_seen)
+        self._t_ps += fr.end
         self.per_frame.append({"frame": f, "virtual_time_s": t, "parameter_sets": n_psets,
                                "rm_entries": int(rows[~is_pset, 4].sum()),
                                "rm_loads": int(sum(s.get("rm_loads", 0) for s in chst.values())),
                                "link_bytes": int(rows[:, 3].sum()),
                                "bottleneck": bottleneck({"link": fr_link, "visa": fr_visa, "manna": fr_manna},
                                                         fr_v, n_psets > 0),
+                               "time_by_resource_s": {k: v / 1e12 for k, v in split.items()},
                                "channels": {self.names[c]: {k: v for k, v in s.items()}
                                             for c, s in sorted(chst.items())}})
         if out_dir is None:
@@ -600,15 +679,31 @@ class Run:
         }
 
 
-def run(cfg: dict, transport, frames: int = 1, out_dir=None, progress: bool = False):
-    """Run `frames` frames; returns (stats, Run) on rank 0, (None, Run) elsewhere."""
-    r = Run(cfg, transport)
+def run(cfg: dict, transport, frames: int = 1, out_dir=None, progress=None, trace=None,
+        shade: bool = True, mesh=None):
+    """Run `frames` frames; returns (stats, Run) on rank 0, (None, Run) elsewhere.
+    progress: rank 0 calls progress(frames done, virtual s, wall s) after
+    each frame (True: a progress.FrameProgress bar); trace: a
+    system.trace.Trace rank 0 fills with the traced frames; shade, mesh:
+    as for Run."""
+    t0 = time.perf_counter()
+    r = Run(cfg, transport, shade, mesh)
     r.frames_total = frames
-    it = range(frames)
-    if progress and transport.rank == 0:
-        it = tqdm(it, desc="frames", unit="frame", leave=False)
-    for f in it:
-        r.frame(f, out_dir)
+    bar = None
+    if transport.rank != 0:
+        progress = None
+    elif progress is True:
+        progress = bar = FrameProgress(frames)
+    if transport.rank == 0:
+        r.trace = trace
+    try:
+        for f in range(frames):
+            r.frame(f, out_dir)
+            if progress:
+                progress(f + 1, float(sum(r.frame_times)), time.perf_counter() - t0)
+    finally:
+        if bar is not None:
+            bar.close()
     r.flush()
     if transport.rank == 0:
         return r.stats(), r
