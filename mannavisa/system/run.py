@@ -93,11 +93,16 @@ def _check_schedule(sched, n_chan):
             raise _bad(who, "schedule ids and arrival times do not match")
         if not (np.isfinite(arr).all() and (arr >= 0).all() and (arr < HORIZON_TICKS * TICK).all()):
             raise _bad(who, "schedule arrival time out of range")
-    if not all(isinstance(l, list) and len(l) == 3 and type(l[0]) is str and type(l[1]) is int
-               and isinstance(l[2], (int, float)) and not isinstance(l[2], bool) for l in links):
-        raise _bad(who, "bad link statistics in the schedule")
-    if not (math.isfinite(sched["net_end"]) and sched["net_end"] >= 0):
+    net_end = sched["net_end"]
+    if not (isinstance(net_end, (int, float)) and not isinstance(net_end, bool)
+            and math.isfinite(net_end) and net_end >= 0):
         raise _bad(who, "bad network end time")
+    # a link is busy within the frame's network time (a frame's per-frame
+    # bottleneck reads these; rounding slack of the summed transfer times)
+    if not all(isinstance(l, list) and len(l) == 3 and type(l[0]) is str and type(l[1]) is int
+               and l[1] >= 0 and isinstance(l[2], (int, float)) and not isinstance(l[2], bool)
+               and math.isfinite(l[2]) and 0 <= l[2] <= net_end * (1 + 1e-9) + 1e-15 for l in links):
+        raise _bad(who, "bad link statistics in the schedule")
 
 
 #: a VISA rank's statistics of one frame: the stats.json channel keys the
