@@ -99,7 +99,11 @@ def test_bad_mesh_ends_job_with_its_line(tmp_path):
     one stderr line, a rank and the mesh's error as the CLI prints it."""
     mesh, line = U.bad_ply(tmp_path / "bad.ply")
     out = tmp_path / "out"
-    res = U.run_job("mono", out, *U.SMALL, f"scene.mesh={mesh}", np_=2, timeout=60)
+    # a config of its own: the shipped ones set scene.polygon_pixels, and a
+    # mesh file on top of them earns a (correct) note line before the error
+    cfg = tmp_path / "plain.toml"
+    cfg.write_text("[system]\nmanna_nodes = 2\n[camera]\neye = [0.0, 0.0, 3.0]\n")   # fit off: the ranks read it
+    res = U.run_job(str(cfg), out, *U.SMALL, f"scene.mesh={mesh}", np_=2, timeout=60)
     assert res.returncode != 0
     assert "Traceback" not in res.stderr
     lines = [ln for ln in res.stderr.splitlines() if ln.strip()]
