@@ -4,9 +4,9 @@
     -> setup (parameter sets)
 
 Geometry and setup run on the numba fast path (manna.fast) or, with FAST
-False, on the numpy reference stages (manna.geometry, manna.setup); plus
-the reflectance-map cache.  Used as is by the single-process renderer and
-by every emulated MANNA node.
+False, on the numpy reference stages (manna.geometry, manna.setup); and
+the merge of consecutive parts (objects) of a face list.  Used as is by
+the single-process renderer and by every emulated MANNA node.
 """
 from __future__ import annotations
 
@@ -22,7 +22,7 @@ from .extend import extend, polar_angles
 from .fast.geometry import geometry_fast
 from .fast.setup import fast_setup
 from .geometry import geometry_reference
-from .reflectance import Lighting, reflectance_maps
+from .reflectance import Lighting
 from .setup import phong_side_data, setup
 from .subdivide import fold_to_parents, subdivide_for_view
 from .transform import Triangles
@@ -70,8 +70,11 @@ def shade_values(method: ShadingMethod, tris: Triangles, lighting: Lighting, loc
 
 
 def node_frame(mesh, cfg: dict, lighting: Lighting, model, view, proj, face_index=None,
-               rm_index: int = 0) -> NodeOutput:
-    """Geometry and setup of (a part of) the mesh for one channel."""
+               rm_index: int = 0, hue: float | None = None, saturation: float | None = None,
+               transparency: float = 0.0) -> NodeOutput:
+    """Geometry and setup of (a part of) the mesh for one channel; hue,
+    saturation: an object's own (default the [scene] ones); transparency
+    0..1 goes into the parameter set's transparency byte."""
     d, v = cfg["display"], cfg["visa"]
     w, h = int(d["width"]), int(d["height"])
     method = METHODS[v["shading"]]
@@ -90,10 +93,11 @@ def node_frame(mesh, cfg: dict, lighting: Lighting, model, view, proj, face_inde
     shade = shade_values(method, tris, lighting, local_viewer)
     _setup = fast_setup if FAST else setup
     packed, keep, sst = _setup(win, shade, width=w, height=h, mode=method.name,
-                              hue_deg=float(cfg["scene"]["hue"]),
-                              saturation=float(cfg["scene"]["saturation"]),
+                              hue_deg=float(cfg["scene"]["hue"] if hue is None else hue),
+                              saturation=float(cfg["scene"]["saturation"] if saturation is None
+                                               else saturation),
                               coloured=lighting.coloured, rm_index=rm_index,
-                              layout=v["paramset_layout"])
+                              layout=v["paramset_layout"], transp=transp_byte(transparency))
     st.update(sst)
     st["parameter_sets"] = int(len(packed))
     st["pset_source"] = tris.source[keep]    # mesh face of each parameter set
@@ -110,39 +114,50 @@ def node_frame(mesh, cfg: dict, lighting: Lighting, model, view, proj, face_inde
     return NodeOutput(packed, side, st, tris.normal[keep])
 
 
-class RMCache:
-    """Recompute the reflectance maps only when what they depend on changed
-    (lights, material, view rotation) or when asked every frame."""
+def transp_byte(transparency: float) -> int:
+    """The parameter set's transparency byte: 0 opaque .. 255 invisible."""
+    return int(round(min(max(float(transparency), 0.0), 1.0) * 255))
 
-    def __init__(self, rm_size: int, every_frame: bool = False):
-        self.rm_size = rm_size
-        self.every = every_frame
-        self.key = None
-        self.maps = None
 
-    def update(self, lighting: Lighting):
-        """Returns (maps, entries computed this frame)."""
-        key = lighting.key()
-        if self.every or key != self.key:
-            self.maps = reflectance_maps(lighting, self.rm_size)
-            self.key = key
-            return self.maps, int(self.maps.size)
-        return self.maps, 0
+#: per-face stats of node_frame (concatenated when parts are merged)
+_PER_FACE = ("fate",)
+#: stats merged by maximum, not sum
+_MAX_STATS = ("subdiv_levels", "subdiv_capped", "ext_record_bytes")
 
-    def snapshot(self) -> dict:
-        """The maps and what they were computed for (a resumed run then
-        recomputes them exactly when the uninterrupted one would)."""
-        return {"key": None if self.key is None else list(self.key), "maps": self.maps}
 
-    def restore(self, s: dict) -> None:
-        key, maps = s["key"], s["maps"]
-        if key is None or maps is None:
-            self.key = self.maps = None
-            return
-        if not (isinstance(key, list) and all(type(k) is bytes for k in key)):
-            raise ValueError("reflectance-map key: saved a bad key")
-        if maps.ndim != 3 or maps.shape[1:] != (self.rm_size, self.rm_size):
-            raise ValueError(f"reflectance maps: saved shape {list(maps.shape)} for {self.rm_size} maps")
-        self.maps = np.empty(maps.shape, np.uint16)
-        copy_into(self.maps, maps, "reflectance maps")
-        self.key = tuple(key)
+def merge_outputs(outs, n_faces, record: int) -> NodeOutput:
+    """One NodeOutput of consecutive parts (objects) of a face list:
+    outs[i] is part i's output or None (culled as a whole: its faces get
+    fate 2, outside, and count as object_culled); n_faces[i] its faces.
+    Parameter sets in part order; pset_source and fate index the
+    concatenated faces; record: bytes per row when no part has any."""
+    live = [o for o in outs if o is not None]
+    if len(live) == 1 and len(outs) == 1:
+        return live[0]
+    off = np.concatenate([[0], np.cumsum(n_faces)]).astype(np.int64)
+    rec = live[0].packed.shape[1] if live else record
+    packed = [o.packed for o in live]
+    side = None
+    if live and live[0].side is not None:
+        side = np.concatenate([o.side for o in live])
+    normals = [o.normals for o in live if o.normals is not None]
+    st: dict = {"object_culled": 0}
+    src, fate = [], []
+    for i, o in enumerate(outs):
+        if o is None:
+            fate.append(np.full(int(n_faces[i]), 2, np.int8))
+            st["object_culled"] += int(n_faces[i])
+            continue
+        for k, v in o.stats.items():
+            if k == "pset_source":
+                src.append(np.asarray(v, np.int64) + off[i])
+            elif k in _PER_FACE:
+                fate.append(np.asarray(v))
+            elif isinstance(v, (int, float, np.integer, np.floating)) and not isinstance(v, bool):
+                st[k] = max(st.get(k, 0), v) if k in _MAX_STATS else st.get(k, 0) + v
+    st["pset_source"] = np.concatenate(src) if src else np.zeros(0, np.int64)
+    st["fate"] = np.concatenate(fate) if fate else np.zeros(0, np.int8)
+    st["parameter_sets"] = int(len(st["pset_source"]))
+    packed = np.concatenate(packed) if packed else np.zeros((0, rec), np.uint8)
+    return NodeOutput(packed, side, st,
+                      np.concatenate(normals) if normals else np.zeros((0, 3, 3)))

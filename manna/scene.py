@@ -1,8 +1,9 @@
-"""The scene as configured, per frame: the ``[scene]`` section's mesh (a
-file or a built-in shape) and its model matrix (``scene.transform``, then
-the spin of ``scene.spin_deg_per_frame`` about the camera's up axis); the
-camera framing of ``camera.fit = "auto"`` (the scene's bounds in view) and
-why a frame shows next to nothing."""
+"""The scene as configured, per frame: the single-mesh form's mesh (the
+``[scene]`` section's file or built-in shape) and its model matrix
+(``scene.transform``, then the spin of ``scene.spin_deg_per_frame`` about
+the camera's up axis); the camera framing of ``camera.fit = "auto"`` (the
+scene's bounds in view) and why a frame shows next to nothing.  Several
+objects: manna.objects."""
 from __future__ import annotations
 
 import math
@@ -12,6 +13,7 @@ from pathlib import Path
 import numpy as np
 
 from .camera import fit_view, look_at, perspective, rotation_about
+from .camerapath import camera_at
 from .clip import PLANES
 from .cull import facing_det, front_facing
 from .mesh.load import load_mesh
@@ -31,7 +33,7 @@ def calibration_camera(cfg: dict):
     """(view, projection) of the configured camera, before any stereo or
     look-around offset: what built-in scenes are sized for."""
     cam, d = cfg["camera"], cfg["display"]
-    return (look_at(cam["eye"], cam["target"], cam["up"]),
+    return (look_at(*camera_at(cfg, 0)),
             perspective(cam["fov_y"], d["width"] / d["height"], cam["near"], cam["far"]))
 
 
@@ -116,15 +118,16 @@ def scene_points(cfg: dict, mesh=None) -> np.ndarray:
         return np.concatenate([ring + h.min() * a, ring + h.max() * a])
 
 
-def framed_camera(cfg: dict, mesh=None) -> dict | None:
+def framed_camera(cfg: dict, mesh=None, points=None) -> dict | None:
     """camera.fit = "auto": the camera that frames the scene's bounds along
     the configured view direction (camera.target - camera.eye) with the
     configured up vector and field of view: {eye, target, near, far,
     distance}; None when there is nothing to frame (no triangles, all in
-    one spot) or the bounds are too large to project in float64."""
+    one spot) or the bounds are too large to project in float64.  points:
+    the bounds' points (default scene_points; objects: manna.objects)."""
     cam, d = cfg["camera"], cfg["display"]
     direction = np.asarray(cam["target"], np.float64) - np.asarray(cam["eye"], np.float64)
-    fit = fit_view(scene_points(cfg, mesh), direction, cam["up"], float(cam["fov_y"]),
+    fit = fit_view(scene_points(cfg, mesh) if points is None else points, direction, cam["up"], float(cam["fov_y"]),
                    d["width"] / d["height"])
     if fit is None:
         return None

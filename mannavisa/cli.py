@@ -31,7 +31,7 @@ from .studies.sensitivity import format_summary, sensitivity_study
 from .system.checkpoint import DEFAULT_EVERY, DIR_NAME as CHECKPOINT_DIR
 from .system.checkpoint import Checkpointer, RunFinished, default_every, make_record, resume_point
 from .system.driver import render
-from .system.frames import frame_files, frame_warnings
+from .system.frames import frame_files, frame_warnings, write_animations
 from .system.run import run
 from .system.trace import Trace, parse_frames
 
@@ -45,6 +45,12 @@ def _common(p: argparse.ArgumentParser, out_required: bool = True):
                    help="override a config key (repeatable; `mannavisa keys` lists them)")
     p.add_argument("--frames", type=int, default=1, help="frames to render (default 1)")
     p.add_argument("--force", action="store_true", help="overwrite an existing run in --out")
+
+
+def _animate(p: argparse.ArgumentParser):
+    p.add_argument("--animate", action="store_true",
+                   help="also write each channel's frames (and the anaglyph / panorama) as one "
+                        "animated PNG, animation-<channel>.png (25 frames/s)")
 
 
 def _trace_opts(p: argparse.ArgumentParser):
@@ -75,6 +81,7 @@ def run_options(p: argparse.ArgumentParser, worker: bool = False):
     module (`python -m mannavisa.worker`), which lists the launcher's own
     options only to say why they do not apply there."""
     _common(p, out_required=False)
+    _animate(p)
     _trace_opts(p)
     p.set_defaults(frames=None)       # 1, or with --resume the run's own
     p.add_argument("--checkpoint-every", type=int, default=None, metavar="N",
@@ -102,6 +109,7 @@ def build_parser() -> argparse.ArgumentParser:
                                    "sets -> VISA -> DIR/frame0000.png, stats.json, config.toml.  Times "
                                    "the VISA alone (see `run` for MANNA and the network).")
     _common(r)
+    _animate(r)
     _trace_opts(r)
     r = sub.add_parser("run", help="distributed emulation: MANNA nodes + VISA renderers over the crossbar",
                        description="The distributed emulation in virtual time: MANNA nodes, the crossbar "
@@ -188,6 +196,8 @@ def cmd_render(args) -> int:
     t0 = time.perf_counter()
     drv, _, per_frame = render(cfg, args.frames, out, progress=sys.stderr.isatty(), trace=trace)
     wall = time.perf_counter() - t0
+    if args.animate:             # after the frames' wall time
+        write_animations(cfg, out, args.frames, drv.scene.names, len(drv.scene.names) == 1)
     ext = max((st.get("ext_record_bytes", 0) for fr in per_frame for st in fr.values()), default=0)
     base = render_stats(cfg, drv.scene.names, per_frame, drv.mesh,
                         paramset.record_size(cfg["visa"]["paramset_layout"]) + ext)
@@ -244,8 +254,11 @@ def _run_and_write(cfg, args, tp, notes=(), resume=None) -> int:
     stats, r = run(cfg, tp, frames=args.frames, out_dir=args.out, progress=bar, trace=trace,
                    checkpoints=ck)
     if tp.rank == 0:
+        wall = time.perf_counter() - t0
+        if args.animate:         # after the frames' wall time
+            write_animations(cfg, args.out, args.frames, r.names, False)
         stats = complete(stats, RUN, cfg, r.mesh, r.names, args.config, args.overrides, notes,
-                         frame_warnings(r.scene, stats["per_frame"]), time.perf_counter() - t0, tp.size)
+                         frame_warnings(r.scene, stats["per_frame"]), wall, tp.size)
         if trace is not None:
             trace.write(Path(args.out) / "trace.json")
         _write_outputs(args.out, stats, cfg)
@@ -292,6 +305,8 @@ def cmd_run(args) -> int:
             wargs += ["--set", o]
     if args.checkpoint_every is not None:
         wargs += ["--checkpoint-every", str(args.checkpoint_every)]
+    if args.animate:
+        wargs.append("--animate")
     if args.trace:
         wargs.append("--trace")
     if args.trace_frames is not None:

@@ -13,7 +13,7 @@ from pathlib import Path
 
 from .config import keys_markdown
 from .provenance import ROOT
-from .stats import CHANNEL_KEYS, PROVENANCE_KEYS, TIME_BY_RESOURCE, TOP_KEYS
+from .stats import CHANNEL_KEYS, FRAME_KEYS, PROVENANCE_KEYS, TIME_BY_RESOURCE, TOP_KEYS
 from .studies import constants
 from .studies import sensitivity
 from .studies.bandwidth import RESULT_DOC
@@ -35,6 +35,8 @@ def stats_markdown() -> str:
         _table(("key", "type", "meaning"), ((f"`{k}`", t, m) for k, (t, m) in TOP_KEYS.items())),
         "### stats.json, `provenance`",
         _table(("key", "type", "meaning"), ((f"`{k}`", t, m) for k, (t, m) in PROVENANCE_KEYS.items())),
+        "### stats.json, `per_frame[]`",
+        _table(("key", "written by", "meaning"), ((f"`{k}`", c, m) for k, (c, m) in FRAME_KEYS.items())),
         "### stats.json, `per_frame[].time_by_resource_s` (seconds; they sum to the frame's `virtual_time_s`)",
         _table(("key", "meaning"), ((f"`{k}`", m) for k, m in TIME_BY_RESOURCE.items())),
         "### stats.json, `per_frame[].channels.NAME` (and `totals`)",

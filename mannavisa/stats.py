@@ -5,8 +5,8 @@ renderers alone, fed as fast as they take parameter sets), ``run`` (
 system.run.Run.stats) that of a distributed run (MANNA nodes, the crossbar
 and the VISA in virtual time); ``complete`` adds what every output holds
 (command, provenance, notes, warnings, totals, wall time); ``summary`` is
-the table both commands print.  ``TOP_KEYS``, ``CHANNEL_KEYS`` and
-``PROVENANCE_KEYS`` document every key (docs/outputs.md is generated
+the table both commands print.  ``TOP_KEYS``, ``FRAME_KEYS``,
+``CHANNEL_KEYS`` and ``PROVENANCE_KEYS`` document every key (docs/outputs.md is generated
 from them; tests/test_docs.py holds the doc, the schema and what the
 commands write together).
 """
@@ -60,12 +60,29 @@ TOP_KEYS: dict[str, tuple[str, str]] = {
     "startup_rm_entries": ("integer or null", "reflectance-map entries computed before the first frame "
                                               "(run; render computes them inside frames: null)"),
     "rm_entries_computed": ("integer", "reflectance-map entries computed during the frames"),
-    "per_frame": ("array of tables", "per frame: `frame`, `virtual_time_s`, `parameter_sets`, `rm_entries`, "
-                                     "`time_by_resource_s`, `channels` (per channel name, the keys below)"),
-    # per_frame[].time_by_resource_s is documented in TIME_BY_RESOURCE
+    "per_frame": ("array of tables", "one record per frame (the keys of `per_frame[]` below), with "
+                                     "`channels` (per channel name, the keys of `per_frame[].channels.NAME`)"),
     "totals": ("table", "sum over frames and channels of every number in `per_frame[].channels`"),
     "wall_time_s": ("float", "wall-clock time of the command's frames, s"),
     "processes": ("integer", "OS processes of the run (render: 1)"),
+}
+
+#: per_frame[]: key -> (commands, meaning)
+FRAME_KEYS: dict[str, tuple[str, str]] = {
+    "frame": ("both", "frame number, from 0"),
+    "virtual_time_s": ("both", "modeled time of the frame, s (as `virtual_time_s` above)"),
+    "parameter_sets": ("both", "parameter sets into the VISAs in the frame, all channels"),
+    "rm_entries": ("both", "reflectance-map entries computed in the frame (run: sent by the MANNA nodes)"),
+    "rm_loads": ("both", "reflectance maps loaded into VISA RM slots, all channels (one per map set under "
+                         "white light, three under coloured light; frame 0's first loads included; "
+                         "manna.rmplan); run: the maps loaded during the frame, a double-buffered next "
+                         "frame's included; render: the maps the frame uses that were loaded for it"),
+    "link_bytes": ("both", "run: bytes the MANNA nodes sent on the crossbar links in the frame (parameter "
+                           "sets and RM blocks); render: null (no link modeled)"),
+    "bottleneck": ("both", "the frame's busiest resource (as `bottleneck` above, of the frame alone)"),
+    "time_by_resource_s": ("both", "where the frame's time went, s: the keys of "
+                                   "`per_frame[].time_by_resource_s`"),
+    "channels": ("both", "per channel name: the keys of `per_frame[].channels.NAME`"),
 }
 
 PROVENANCE_KEYS: dict[str, tuple[str, str]] = {
@@ -133,6 +150,12 @@ CHANNEL_KEYS: dict[str, tuple[str, str]] = {
     "rm_entries_loaded": ("both", "reflectance-map entries loaded into the VISA"),
     "rm_cells_addressed": ("both", "distinct reflectance-map cells the pixels addressed"),
     "rm_entries_computed": ("render", "reflectance-map entries computed for the frame"),
+    "rm_loads": ("both", "reflectance maps loaded into the channel's RM slots (see `per_frame[].rm_loads`)"),
+    "rm_reloads": ("both", "of those, maps loaded between material phases (a frame drawing more maps "
+                           "than the 8 slots hold; manna.rmplan)"),
+    "rm_phases": ("both", "material phases of the frame: 1, or more when its maps exceed the 8 RM slots"),
+    "pixels_screened": ("both", "pixels a transparent triangle's screen-door mask removed (visa.screendoor; "
+                                "also counted in `pixels_hidden`)"),
     "visa_time_s": ("render", "the VISA's time for the frame, s"),
     "wall_s": ("render", "wall-clock time of the channel's frame, s"),
     "end_s": ("run", "virtual time the VISA finished the frame, s"),
@@ -181,9 +204,15 @@ def render_stats(cfg: dict, names: list[str], per_channel_frames: list[dict], me
         for n, st in fst.items():
             busy[n] += st["visa_time_s"]
             stall[n] += st["fb_stall_s"]
-        per_frame.append({"frame": f, "virtual_time_s": t,
-                          "parameter_sets": int(sum(st["parameter_sets"] for st in fst.values())),
+        n = int(sum(st["parameter_sets"] for st in fst.values()))
+        fv = [{"busy": st["visa_time_s"] / t if t else 0.0, "fb_stall": st["fb_stall_s"] / t if t else 0.0}
+              for st in fst.values()]
+        per_frame.append({"frame": f, "virtual_time_s": t, "parameter_sets": n,
                           "rm_entries": int(sum(st["rm_entries_computed"] for st in fst.values())),
+                          "rm_loads": int(sum(st["rm_loads"] for st in fst.values())),
+                          "link_bytes": None,
+                          "bottleneck": bottleneck({"link": None, "visa": max((v["busy"] for v in fv), default=0.0),
+                                                    "manna": None}, fv, n > 0),
                           "time_by_resource_s": {"manna": 0.0, "link": 0.0, "visa": t - fb,
                                                  "frame-buffer": fb},
                           "channels": fst})

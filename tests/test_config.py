@@ -39,7 +39,8 @@ def test_defaults():
     # the schema's camera, as given (camera.fit = "off")
     assert load_config(None, ["camera.fit=off"])["camera"] == {
         "fit": "off", "eye": [0.0, 0.0, 3.0], "target": [0.0, 0.0, 0.0],
-        "up": [0.0, 1.0, 0.0], "fov_y": 45.0, "near": 0.1, "far": 100.0}
+        "up": [0.0, 1.0, 0.0], "fov_y": 45.0, "near": 0.1, "far": 100.0,
+        "keys": []}
     # no camera.eye: camera.fit = "auto" frames the unit sphere along -z, and
     # the resolved config holds the camera it chose (fit "off")
     cam = c["camera"]
@@ -48,6 +49,7 @@ def test_defaults():
     assert 0.5 < cam["near"] < cam["eye"][2] - 1.0 and cam["far"] > cam["eye"][2] + 1.0
     assert c["stereo"]["convergence"] == cam["eye"][2]
     assert c["stereo"]["eye_separation"] == pytest.approx(0.1 * cam["eye"][2] / 3.0)
+    assert c["scene"]["objects"] == []
     assert (c["display"]["width"], c["display"]["height"]) == (1280, 1024)
     assert c["visa"]["shading"] == "reflectance-map" and c["visa"]["rm_size"] == 180
     assert c["visa"]["local_viewer"] is True and c["visa"]["atan_bits"] == 10

@@ -17,7 +17,7 @@ from mannavisa import __version__, docgen
 from mannavisa.cli import main
 from mannavisa.config import SCHEMA, key_rows, load_config
 from mannavisa.provenance import git_commit
-from mannavisa.stats import CHANNEL_KEYS, PROVENANCE_KEYS, TOP_KEYS
+from mannavisa.stats import CHANNEL_KEYS, FRAME_KEYS, PROVENANCE_KEYS, TOP_KEYS
 from mannavisa.studies import bandwidth as BW
 from visa.shading import NAMES
 
@@ -65,7 +65,9 @@ def test_keys_lists_the_schema(capsys):
     assert main(["keys", "camera"]) == 0
     cam = capsys.readouterr().out
     assert cam.startswith("[camera]\n  fit = ") and "[scene]" not in cam
-    assert cam.count("\n      ") == sum(1 for p in SCHEMA if p.startswith("camera."))
+    # every camera key, and the keys of each camera.keys[] entry
+    assert cam.count("\n      ") == sum(1 + len(k.items or {}) for p, k in SCHEMA.items() if p.startswith("camera."))
+    assert "keys[].eye = (required)" in cam
     assert main(["keys", "camra"]) == 2
     assert "did you mean 'camera'?" in capsys.readouterr().err
 
@@ -84,7 +86,7 @@ def test_version(capsys):
 def _written_keys(tmp_path, capsys):
     """Top-level, provenance and channel keys of render (every shading
     method) and run stats.json files."""
-    top, prov, chan = set(), set(), set()
+    top, prov, chan, frame = set(), set(), set(), {"render": set(), "run": set()}
     runs = [["render", "--set", f"visa.shading={m}"] for m in NAMES] + [["run", "--embedded"]]
     for i, r in enumerate(runs):
         out = tmp_path / f"o{i}"
@@ -93,15 +95,18 @@ def _written_keys(tmp_path, capsys):
         top |= set(st)
         prov |= set(st["provenance"])
         for fr in st["per_frame"]:
+            frame[r[0]] |= set(fr)
             for ch in fr["channels"].values():
                 chan |= set(ch)
     capsys.readouterr()
-    return top, prov, chan
+    return top, prov, chan, frame
 
 
 def test_every_key_written_is_documented(tmp_path, capsys):
-    top, prov, chan = _written_keys(tmp_path, capsys)
+    top, prov, chan, frame = _written_keys(tmp_path, capsys)
     assert top == set(TOP_KEYS)
+    for cmd, keys in frame.items():      # per_frame[]: each command writes what FRAME_KEYS says
+        assert keys == {k for k, (c, _) in FRAME_KEYS.items() if c in ("both", cmd)}, cmd
     assert prov == set(PROVENANCE_KEYS)
     assert chan <= set(CHANNEL_KEYS), sorted(chan - set(CHANNEL_KEYS))
     assert set(CHANNEL_KEYS) <= chan, sorted(set(CHANNEL_KEYS) - chan)   # nothing documented that is never written

@@ -94,11 +94,16 @@ def _check_schedule(sched, n_chan):
             raise _bad(who, "schedule ids and arrival times do not match")
         if not (np.isfinite(arr).all() and (arr >= 0).all() and (arr < HORIZON_TICKS * TICK).all()):
             raise _bad(who, "schedule arrival time out of range")
-    if not all(isinstance(l, list) and len(l) == 3 and type(l[0]) is str and type(l[1]) is int
-               and isinstance(l[2], (int, float)) and not isinstance(l[2], bool) for l in links):
-        raise _bad(who, "bad link statistics in the schedule")
-    if not (math.isfinite(sched["net_end"]) and sched["net_end"] >= 0):
+    net_end = sched["net_end"]
+    if not (isinstance(net_end, (int, float)) and not isinstance(net_end, bool)
+            and math.isfinite(net_end) and net_end >= 0):
         raise _bad(who, "bad network end time")
+    # a link is busy within the frame's network time (a frame's per-frame
+    # bottleneck reads these; rounding slack of the summed transfer times)
+    if not all(isinstance(l, list) and len(l) == 3 and type(l[0]) is str and type(l[1]) is int
+               and l[1] >= 0 and isinstance(l[2], (int, float)) and not isinstance(l[2], bool)
+               and math.isfinite(l[2]) and 0 <= l[2] <= net_end * (1 + 1e-9) + 1e-15 for l in links):
+        raise _bad(who, "bad link statistics in the schedule")
 
 
 #: a VISA rank's statistics of one frame: the stats.json channel keys the
@@ -170,18 +175,21 @@ IDLE_SLEEP_S = 0.0002       # polling interval of a rank waiting for the others
 
 #: id(mesh) -> (the mesh, {(nodes, node): node_share}): the runs of a study
 #: that share one mesh object (Run(mesh=...)) split it once; the entry goes
-#: with the mesh
+#: with the mesh.  The key is the scene's combined mesh: the single-mesh
+#: form's own mesh, or a multi-object scene's concatenation, made afresh
+#: for each manna.objects.Scene (so its shares never outlive their scene)
 _SHARES: dict = {}
 
 
-def _node_share(mesh, n_nodes: int, k: int, faces):
+def _node_share(scene, n_nodes: int, k: int, faces):
+    mesh = scene.mesh
     ent = _SHARES.get(id(mesh))
     if ent is None or ent[0]() is not mesh:
         ent = _SHARES[id(mesh)] = (weakref.ref(mesh), {})
         weakref.finalize(mesh, _SHARES.pop, id(mesh), None)
     per = ent[1]
     if (n_nodes, k) not in per:
-        per[(n_nodes, k)] = node_share(mesh, faces)
+        per[(n_nodes, k)] = node_share(mesh, faces, scene)
     return per[(n_nodes, k)]
 
 
@@ -205,12 +213,12 @@ class Run:
         self.n_nodes = int(sysc["manna_nodes"])
         self.node_rank, self.visa_rank = placement(self.n_nodes, len(self.chans), self.size)
         ranges = split_faces(len(self.mesh.faces), self.n_nodes)
-        self.nodes = {k: MannaNode(k, ranges[k], self.mesh, cfg,
-                                   _node_share(self.mesh, self.n_nodes, k, ranges[k]) if mesh is not None else None)
+        self.nodes = {k: MannaNode(k, ranges[k], self.mesh, cfg, self.scene.objects,
+                                   _node_share(self.scene.objects, self.n_nodes, k, ranges[k])
+                                   if mesh is not None else None)
                       for k in range(self.n_nodes) if self.node_rank[k] == self.rank}
         self.visas = {c: VisaNode(c, self.chans[c].name, cfg, self.lightings[self.chans[c].name], shade)
                       for c in range(len(self.chans)) if self.visa_rank[c] == self.rank}
-        self.rm = self.scene.rm_caches()
         self.topo = Topology.build(sysc["topology"], self.n_nodes, len(self.chans),
                                    nodes_per_cluster=int(sysc["nodes_per_cluster"]),
                                    grow=bool(sysc["grow_clusters"]))
@@ -235,18 +243,60 @@ class Run:
         self.trace = None           # rank 0: a system.trace.Trace to fill, if tracing
         self._t_ps = 0              # virtual time at the start of the frame, ps
         self._links_seen = set()
+        self.frames_done = 0        # frames finished (checkpoints: system/checkpoint.py)
 
     def _startup_rm(self):
         """Maps of frame 0 are computed and loaded before the first frame
-        (start-up, not frame time): reported as startup_rm_entries."""
-        self.rm_base = {ci: 0 for ci in range(len(self.chans))}
+        (start-up, not frame time): reported as startup_rm_entries, and as
+        rm_loads of frame 0 (its first loads)."""
         self.startup_rm_entries = 0
+        self.startup_loads = {ci: 0 for ci in range(len(self.chans))}
+        fs = self.scene.state(0)
         for ci, ch in enumerate(self.chans):
-            maps, computed = self.rm[ch.name].update(self.lightings[ch.name])
-            self.startup_rm_entries += computed
-            if ci in self.visas:
-                self.visas[ci].r.load_rm(0, maps)
-                self.visas[ci].r.rm_entries_loaded = 0
+            for ld in fs.plans[ch.name].early:
+                maps, computed = self.scene.maps(ch.name, ld, 0)
+                self.startup_rm_entries += int(maps.size) if computed else 0
+                self.startup_loads[ci] += ld.k
+                if ci in self.visas:
+                    self.visas[ci].r.load_rm(ld.slot, maps)
+                    self.visas[ci].r.rm_entries_loaded = 0
+            # the maps of frame 0's later phases too (kept, sent in frame 0)
+            for ld in fs.plans[ch.name].inframe:
+                maps, computed = self.scene.maps(ch.name, ld, 0)
+                self.startup_rm_entries += int(maps.size) if computed else 0
+
+    def _rm_jobs(self, f: int):
+        """The maps the MANNA nodes send during frame f: each channel's
+        phased loads of this frame and double-buffered loads of the next
+        (manna.rmplan).  Each distinct map (one per set, or R, G, B of a
+        set under coloured light) is computed by one node, the k-th
+        distinct one of the frame by node k mod N, and sent from there to
+        every channel that loads it.  Returns {node:
+        jobs} and per channel the VISA's loads [(slot, phase, maps)]
+        (phase -1: for the next frame) in the order the blocks are sent
+        (by node, then in each node's send order)."""
+        todo = [(f, "inframe")]
+        if f + 1 < self.frames_total:
+            todo.append((f + 1, "early"))
+        jobs: dict[int, list] = {}
+        loads = {ci: [] for ci in range(len(self.chans))}
+        owner: dict = {}
+        for ci, ch in enumerate(self.chans):
+            for g, which in todo:
+                st = self.scene.state(g)
+                lts = st.chan(ch.name).lightings
+                for ld in getattr(st.plans[ch.name], which):
+                    maps, computed = self.scene.maps(ch.name, ld, g)
+                    lt = lts[ld.set_id]
+                    for c in range(ld.k):        # R, G, B maps: one job each
+                        key = (lt.key(), g, c)
+                        k = owner.setdefault(key, len(owner) % self.n_nodes)
+                        jobs.setdefault(k, []).append((ci, maps[c:c + 1], len(lt.dirs), key, computed))
+                        loads[ci].append((k, len(jobs[k]), (ld.slot + c, ld.phase if which == "inframe"
+                                                            else -1, 1)))
+        for ci in loads:
+            loads[ci] = [x[2] for x in sorted(loads[ci], key=lambda x: (x[0], x[1]))]
+        return jobs, loads
 
     # ------------------------------------------------------------------
     def frame(self, f: int, out_dir=None):
@@ -257,6 +307,7 @@ class Run:
             # so --out holds whole frames only
             self._drain(raise_errors=False)
             raise
+        self.frames_done = f + 1
         if f + 1 >= getattr(self, "frames_total", f + 1):
             self.flush()
 
@@ -267,27 +318,21 @@ class Run:
     def _frame(self, f: int, out_dir=None):
         cfg = self.cfg
         _fault_hook(self.rank, f)
-        model = self.scene.model(f)
         if f == 0:
             self._startup_rm()
-        # Maps for the next frame are computed (node 0) and sent during this
-        # one into the VISA's other RM bank (it holds 8 maps: 2 x R,G,B), and
-        # switched at the frame boundary.  Same decision on every rank.
-        rm_jobs = []
-        if f + 1 < self.frames_total:
-            for ci, ch in enumerate(self.chans):
-                maps, computed = self.rm[ch.name].update(self.lightings[ch.name])
-                if computed:
-                    lt = self.lightings[ch.name]
-                    rm_jobs.append((ci, maps, len(lt.dirs), lt.key()))
-        rm_base = dict(self.rm_base)
+        fs = self.scene.state(f)
+        # Maps: a frame whose maps fit in half the RM slots has them computed
+        # (node 0) and sent during the previous frame into the VISA's other
+        # bank, switched at the frame boundary; a frame with more is sent
+        # its maps during itself, in material phases (manna.rmplan).  Same
+        # decision on every rank.
+        rm_jobs, rm_loads = self._rm_jobs(f)
         per_rank = [[] for _ in range(self.size)]
         rows = []
         ready = []
         manna_rows = []
         for k, node in sorted(self.nodes.items()):
-            t = node.frame_table(f, self.chans, self.lightings, model, rm_jobs if k == 0 else (),
-                                 rm_base=rm_base)
+            t = node.frame_table(f, fs.chans, fs.models, rm_jobs.get(k, ()))
             # one envelope per RM block and per channel's parameter-set
             # stream; the link messages (batches) are listed inside it
             wire_len = np.zeros(len(t.seq), np.int64)
@@ -299,7 +344,9 @@ class Run:
             for ci in sorted(node.streams):
                 out = node.streams[ci]
                 bt = t.stream_batches(ci)
-                data = proto.encode_psets(f, ci, k, int(bt[0, 0]), out.packed, self.layout, out.side, bt)
+                phases = t.stream_phases(ci) if fs.chans[ci].n_phases > 1 else None
+                data = proto.encode_psets(f, ci, k, int(bt[0, 0]), out.packed, self.layout, out.side, bt,
+                                          phases)
                 per_rank[self.visa_rank[ci]].append(data)
                 wire_len[bt[0, 0]] = len(data)
             rows.append(np.stack([np.full(len(t.seq), k, np.int64), t.seq, t.channel, t.nbytes,
@@ -330,7 +377,20 @@ class Run:
             deliveries = self._deliveries(f, sched, plan)
             need = composite_planes(cfg, self.names) if (out_dir is not None and self.rank != 0) else {}
             for c, vn in sorted(self.visas.items()):
-                st = vn.frame_arrays(*deliveries[c], next_slot=3 - rm_base[c])
+                chs = fs.chans[c]
+                if self.scene.objects.n_sets == 1:
+                    vn.r.set_lighting(chs.lightings[0])       # follows the camera (path)
+                    regs = None
+                else:
+                    regs = {}
+                    for sid, slot in chs.slot.items():
+                        regs.setdefault(chs.phase[sid], []).append((slot, chs.lightings[sid]))
+                arr, is_rm, ref, start, count, streams, maps, phase, rm_order = deliveries[c]
+                st = vn.frame_arrays(arr, is_rm, ref, start, count, streams, maps, phase=phase,
+                                     rm_order=rm_order, loads=rm_loads[c], n_phases=chs.n_phases,
+                                     regs=regs)
+                if f == 0:
+                    st["rm_loads"] += self.startup_loads[c]
                 img = vn.r.image().copy()
                 self.images[self.names[c]] = img
                 if out_dir is not None:
@@ -342,8 +402,6 @@ class Run:
                     res["image"] = np.ascontiguousarray(img[..., planes]).tobytes()
                     res["planes"] = list(planes)
                 results.append(res)
-        for ci, *_ in rm_jobs:
-            self.rm_base[ci] = 3 - self.rm_base[ci]
         if self.rank != 0:
             # this rank's images of the frame are on disk before rank 0
             # hears the frame is done (complete frames only in --out)
@@ -398,7 +456,7 @@ class Run:
         count or RM maps.  A later message with the same key replaces an
         earlier one."""
         streams, maps = [], []
-        keys, kind, ref, start, count = [], [], [], [], []
+        keys, kind, ref, start, count, phase = [], [], [], [], [], []
         for r, data in enumerate(recv):
             b = decode_envelope(data, "bundle", f"rank {r}").body
             for item in b["items"]:
@@ -417,6 +475,7 @@ class Run:
                     ref.append(np.array([len(maps)], np.int64))
                     start.append(np.zeros(1, np.int64))
                     count.append(np.zeros(1, np.int64))
+                    phase.append(np.zeros(1, np.int64))
                     maps.append(body["maps"])
                 else:
                     bt = body.batches
@@ -425,6 +484,7 @@ class Run:
                     ref.append(np.full(len(bt), len(streams), np.int64))
                     start.append(bt[:, 1])
                     count.append(bt[:, 2])
+                    phase.append(np.zeros(len(bt), np.int64) if body.phases is None else body.phases)
                     streams.append(body)
         cat = (lambda x, dt: np.concatenate(x) if x else np.zeros(0, dt))
         keys = cat(keys, np.int64)
@@ -433,13 +493,14 @@ class Run:
         last = len(keys) - 1 - rev
         return {"keys": uk, "entry": last, "is_rm": cat(kind, bool), "ref": cat(ref, np.int64),
                 "start": cat(start, np.int64), "count": cat(count, np.int64),
-                "streams": streams, "maps": maps}
+                "phase": cat(phase, np.int64), "streams": streams, "maps": maps}
 
     def _deliveries(self, f, sched, plan) -> dict:
         """Per local channel: the scheduled messages in schedule order as
-        (arrival, is_rm, stream, start, count) columns, the streams and
-        {delivery index: RM maps}; every channel is checked before any
-        renders."""
+        (arrival, is_rm, stream, start, count) columns, the streams,
+        {delivery index: RM maps}, each batch's RM phase and {delivery
+        index: the RM block's place in its node's send order}; every
+        channel is checked before any renders."""
         out = {}
         uk = plan["keys"]
         for c in sorted(self.visas):
@@ -458,8 +519,11 @@ class Run:
             e = plan["entry"][pos]
             is_rm = plan["is_rm"][e]
             ref = plan["ref"][e]
-            maps = {int(i): plan["maps"][int(ref[i])] for i in np.nonzero(is_rm)[0]}
-            out[c] = (arr, is_rm, ref, plan["start"][e], plan["count"][e], plan["streams"], maps)
+            rm_i = np.nonzero(is_rm)[0]
+            maps = {int(i): plan["maps"][int(ref[i])] for i in rm_i}
+            rm_order = {int(i): k for k, i in enumerate(rm_i[np.argsort(ids[rm_i], kind="stable")])}
+            out[c] = (arr, is_rm, ref, plan["start"][e], plan["count"][e], plan["streams"], maps,
+                      plan["phase"][e], rm_order)
         return out
 
     def _network(self, f, gathered) -> bytes:
@@ -537,6 +601,12 @@ class Run:
         self.psets += n_psets
         self.pset_bytes += int(rows[is_pset, 3].sum())
         self.wire_bytes += int(rows[:, 6].sum())
+        # the frame's own utilisations and bottleneck (stats() gives the run's)
+        fr_link = max((busy for _, _, busy in sched["links"]), default=0.0) / t if t > 0 else 0.0
+        fr_visa = max((s["busy_s"] for s in chst.values()), default=0.0) / t if t > 0 else 0.0
+        fr_manna = manna_end / t if t > 0 else 0.0
+        fr_v = [{"busy": st["busy_s"] / t, "fb_stall": st["fb_stall_s"] / t} if t > 0 else
+                {"busy": 0.0, "fb_stall": 0.0} for st in chst.values()]
         # the frame's timeline: where its time went, and the trace
         fr = RunFrame(rows, self._frame_ready, self._frame_manna, self._frame_net, timelines,
                       delivered, self.names)
@@ -548,6 +618,10 @@ class Run:
         self._t_ps += fr.end
         self.per_frame.append({"frame": f, "virtual_time_s": t, "parameter_sets": n_psets,
                                "rm_entries": int(rows[~is_pset, 4].sum()),
+                               "rm_loads": int(sum(s.get("rm_loads", 0) for s in chst.values())),
+                               "link_bytes": int(rows[:, 3].sum()),
+                               "bottleneck": bottleneck({"link": fr_link, "visa": fr_visa, "manna": fr_manna},
+                                                        fr_v, n_psets > 0),
                                "time_by_resource_s": {k: v / 1e12 for k, v in split.items()},
                                "channels": {self.names[c]: {k: v for k, v in s.items()}
                                             for c, s in sorted(chst.items())}})
@@ -578,12 +652,12 @@ class Run:
         return {"manna": self.nodes, "visa": self.visas}
 
     def snapshot(self) -> dict:
-        """The run's own state at a frame boundary: what every rank holds
-        alike (RM caches, which RM bank each VISA shades from) and the
-        totals rank 0 keeps for stats.json."""
-        return {"rm": {n: c.snapshot() for n, c in self.rm.items()},
-                "rm_base": [int(self.rm_base[c]) for c in range(len(self.chans))],
+        """The run's own state at a frame boundary: the frames done (the
+        scene's RM plans and map memo are replayed from them on restore)
+        and the totals rank 0 keeps for stats.json."""
+        return {"frames_done": int(self.frames_done),
                 "startup_rm_entries": int(self.startup_rm_entries),
+                "startup_loads": [int(self.startup_loads[c]) for c in range(len(self.chans))],
                 "frame_times": list(self.frame_times), "link_bytes": dict(self.link_bytes),
                 "link_busy": dict(self.link_busy), "visa_busy": self.visa_busy,
                 "visa_stall": self.visa_stall, "manna_busy": self.manna_busy,
@@ -591,12 +665,22 @@ class Run:
                 "psets": int(self.psets), "pset_bytes": int(self.pset_bytes)}
 
     def restore(self, s: dict) -> None:
-        for n, c in self.rm.items():
-            c.restore(s["rm"][n])
-        base = s["rm_base"]
-        if len(base) != len(self.chans) or not all(b in (0, 3) for b in base):
-            raise ValueError("RM banks: saved for another channel count")
-        self.rm_base = dict(enumerate(base))
+        n = s["frames_done"]
+        if type(n) is not int or not 0 < n <= self.frames_total:
+            raise ValueError(f"frames done: saved {n!r}")
+        # The scene's RM slot plans and map memo are what frames 0..n-1 made
+        # of them: the same calls, in the same order, make them again
+        # (manna.rmplan plans frames in order; the memo keeps what the
+        # last two frames used).  The VISA's RM memories come with its role.
+        self._startup_rm()
+        for g in range(n):
+            self.scene.state(g)
+            self._rm_jobs(g)
+        self.frames_done = n
+        loads = s["startup_loads"]
+        if len(loads) != len(self.chans):
+            raise ValueError("RM start-up loads: saved for another channel count")
+        self.startup_loads = dict(enumerate(int(x) for x in loads))
         self.startup_rm_entries = s["startup_rm_entries"]
         for k in ("frame_times", "link_bytes", "link_busy", "per_frame", "wire_bytes", "psets",
                   "pset_bytes"):
