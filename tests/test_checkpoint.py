@@ -272,3 +272,25 @@ def test_resume_np3_then_embedded_after_launcher_sigterm(runs, tmp_path):
     r = U.run_cli(["run", "--resume", str(d), "--embedded"], timeout=240)
     assert r.returncode == 0, r
     same_run(runs["full"], d)
+
+
+@pytest.mark.parametrize("name", ["showroom", "nine-materials"])
+def test_resume_of_a_scene_of_objects_equals_uninterrupted(name, tmp_path, capsys):
+    """Scenes of several objects (issue 13): the RM slot plans, reloads
+    between material phases and the map memo span frames; a run resumed
+    from its checkpoint at frame 2 ends as the uninterrupted one."""
+    small = ("display.width=48", "display.height=32", "visa.rm_size=45")
+    args = ["run", U.config(name), "--frames", "5", "--checkpoint-every", "2", *U.sets(*small), "--embedded"]
+    full, stopped = tmp_path / "full", tmp_path / "stopped"
+    assert cli.main(args[:1] + ["--out", str(full)] + args[1:]) == 0
+    mp = pytest.MonkeyPatch()
+    mp.setenv("MANNAVISA_FAULT", "raise@0@3")
+    with pytest.raises(RuntimeError, match="injected fault at frame 3"):
+        cli.main(args[:1] + ["--out", str(stopped)] + args[1:])
+    mp.undo()
+    capsys.readouterr()
+    rc, out, err = _main(["run", "--resume", stopped, "--embedded"], capsys)
+    assert rc == 0, err
+    same_run(full, stopped)
+    st = json.loads((stopped / "stats.json").read_text())
+    assert sum(pf["channels"][c]["rm_loads"] for pf in st["per_frame"] for c in pf["channels"]) > 0
