@@ -19,7 +19,10 @@ import pytest
 
 import runutil as U
 from mannavisa import cli
+from mannavisa.config import load_config
 from mannavisa.system import checkpoint as ck
+from mannavisa.system.run import Run
+from network.host.transport import InprocTransport
 
 #: small stereo with every kind of cross-frame state changing every frame:
 #: maps recomputed and sent (RM banks flip), the sphere spun
@@ -294,3 +297,23 @@ def test_resume_of_a_scene_of_objects_equals_uninterrupted(name, tmp_path, capsy
     same_run(full, stopped)
     st = json.loads((stopped / "stats.json").read_text())
     assert sum(pf["channels"][c]["rm_loads"] for pf in st["per_frame"] for c in pf["channels"]) > 0
+
+
+def test_restore_replays_the_scenes_rm_plans_and_memo():
+    """The scene's cross-frame RM state (slot planners, which maps each
+    channel had in the last frames, the map memo) after a restore is the
+    uninterrupted run's at that frame; without the replay a restored run
+    only holds frame 0's."""
+    cfg = load_config(U.config("nine-materials"), ["display.width=48", "display.height=32", "visa.rm_size=45"])
+    a = Run(cfg, InprocTransport())
+    a.frames_total = 6
+    for f in range(4):
+        a.frame(f)
+    b = Run(cfg, InprocTransport())
+    b.frames_total = 6
+    b.restore(a.snapshot())
+    assert b.scene._have == a.scene._have and set(b.scene._memo) == set(a.scene._memo)
+    for n in a.scene.names:
+        pa, pb = a.scene.planners[n], b.scene.planners[n]
+        assert (pb.content, pb.bank, pb.prev_need) == (pa.content, pa.bank, pa.prev_need)
+    assert max(a.scene._have[a.scene.names[0]].values()) == 3     # the maps frame 3 used, not only frame 0s
