@@ -21,7 +21,7 @@ from .. import output
 from ..errors import ConfigError, UserError, describe_error
 from ..provenance import CSV_COLUMNS, csv_fields
 from ..system.run import run
-from .charts import fmt_value, knees, plot_sweep, topology_changes
+from .charts import chart_keys, fmt_value, knees, plot_sweep, topology_changes
 from .pool import run_points
 
 def _split_values(text: str) -> list[str]:
@@ -213,8 +213,10 @@ def bandwidth_study(config, out, sweeps: list[str], overrides=(), frames: int = 
 
 def knee(rows: list[dict], keys: list[str]) -> list[str]:
     """Every change of bottleneck between neighbouring points along the
-    first key (per value of the second key, if any), and every change of
-    the topology the runs built, one line each."""
+    chart's x key (per value of its series key, if any: chart_keys, the
+    numeric key along when the other is text), and every change of the
+    topology the runs built, one line each."""
+    keys = chart_keys(keys, rows)
     k1 = keys[0]
     out = []
 

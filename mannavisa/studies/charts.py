@@ -48,9 +48,15 @@ AXES = {   # key -> (axis label, scale factor for display, unit of the scaled va
     "visa.t_triangle": ("parameter-set load per triangle", 1e9, "ns"),
     "manna.clock_hz": ("MANNA CPU clock", 1e-6, "MHz"),
     "camera.fov_y": ("vertical field of view", 1.0, "\u00b0"),
+    "system.setup": ("setup (MANNA nodes or a dedicated processor per VISA)", 1.0, ""),
+    "system.decomposition": ("image decomposition over the VISA", 1.0, ""),
 }
+#: bottleneck -> (marker, colour); the legend names the ones a chart uses,
+#: in this order ("setup": a dedicated setup processor in front of each
+#: VISA, "compositing": the depth compositing links)
 STYLE = {"link": ("o", "tab:blue"), "visa": ("s", "tab:green"), "manna": ("^", "tab:orange"),
-         "frame-buffer": ("D", "tab:purple"), "none": ("X", "0.5")}
+         "frame-buffer": ("D", "tab:purple"), "setup": ("v", "teal"),
+         "compositing": ("P", "yellow"), "none": ("X", "0.5")}
 
 
 def axis_label(key: str) -> str:
@@ -87,8 +93,38 @@ def _describe_base(cfg: dict, config, swept) -> str:
     return f"{name}: " + ", ".join(kept)
 
 
+def _values(rows: list[dict], key: str) -> list[str]:
+    """The key's values in the rows, each once, in the rows' order."""
+    out = []
+    for r in rows:
+        if key in r and r[key] not in out:
+            out.append(r[key])
+    return out
+
+
+def chart_keys(keys: list[str], rows: list[dict]) -> list[str]:
+    """The sweep keys in the chart's order: [x key] or [x key, series key].
+
+    When exactly one of two keys has a numeric axis (every value a number,
+    or visa.paramset_layout's bytes: _x_positions) and the other has not
+    (text or true/false values, e.g. system.setup = manna, dedicated), the
+    numeric key is the x axis and the other names the series (one curve
+    per architecture), whatever order the sweep gave them in.  Otherwise
+    (one key, two numeric keys, two non-numeric keys) the sweep's order:
+    x = the first key, one series per value of the second."""
+    keys = list(keys)
+    if len(keys) != 2:
+        return keys
+    numeric = [_x_positions(k, _values(rows, k))[1] if _values(rows, k) else False for k in keys]
+    if numeric == [False, True]:
+        return keys[::-1]
+    return keys
+
+
 def series_of(rows: list[dict], keys: list[str]) -> dict:
-    """{value of the second key (None for one key): its rows, in order}."""
+    """{value of the series key (None for one key): its rows, in order};
+    the keys in the chart's order (chart_keys), as plot_sweep draws them."""
+    keys = chart_keys(keys, rows)
     out: dict = {}
     for r in rows:
         out.setdefault(r.get(keys[1]) if len(keys) > 1 else None, []).append(r)
@@ -96,8 +132,9 @@ def series_of(rows: list[dict], keys: list[str]) -> dict:
 
 
 def changes(rows: list[dict], keys: list[str], field: str) -> list[tuple]:
-    """Neighbouring points along the first key (failed points left out)
-    whose `field` differs, per value of the second: (series value, a, b)."""
+    """Neighbouring points along the x key (failed points left out) whose
+    `field` differs, per value of the series key (chart_keys: a numeric
+    key is x when the other key is text): (series value, a, b)."""
     out = []
     for sk, rs in series_of(rows, keys).items():
         ok = [r for r in rs if not r.get("error") and r.get(field)]
@@ -150,18 +187,19 @@ def plot_sweep(path, keys: list[str], rows: list[dict], base: dict, config=None)
     """The sweep's chart: polygons/s (top) and frames/s (bottom) against the
     first key, one line per value of the second; markers name each point's
     bottleneck; the paper's limits are drawn for the channels each point
-    has (y is the total over them); knees and topology changes marked."""
+    has (y is the total over them); knees and topology changes marked.
+    With one numeric and one text key (e.g. system.setup = manna, dedicated
+    and the link bandwidth) the numeric key is x and each text value is a
+    line, whatever order the keys were given in (chart_keys)."""
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
     from matplotlib.lines import Line2D
     from matplotlib.ticker import FuncFormatter, LogLocator, NullFormatter
 
+    keys = chart_keys(keys, rows)
     k1 = keys[0]
-    vals1 = []
-    for r in rows:
-        if r[k1] not in vals1:
-            vals1.append(r[k1])
+    vals1 = _values(rows, k1)
     xpos, numeric, logx, ticks = _x_positions(k1, vals1)
     series = series_of(rows, keys)
     nser = len(series)
