@@ -36,6 +36,9 @@ class MannaCost:
         self.clip = float(m["cycles_clip_straddle"])
         self.setup = float(m["cycles_setup"])
         self.rm_entry = float(m["cycles_rm_entry"])
+        self.vertex_record = float(m["cycles_vertex_record"])
+        self.tri_record = float(m["cycles_triangle_record"])
+        self.sort = float(m["cycles_sort"])
         self.rm_light = float(m["cycles_rm_light"])
 
     def rm_seconds(self, entries: int, lights: int) -> float:

@@ -10,6 +10,7 @@ import numpy as np
 from numba import njit
 
 
+from visa import paramset, setupproc
 from visa.state import as_float
 
 from .costmodel import MannaCost
@@ -33,6 +34,31 @@ class Message:
 
 
 BLOCK = 32   # faces per ownership block
+
+
+@dataclass(frozen=True)
+class Unit:
+    """A VISA the nodes feed: its view (index into the frame's channels),
+    its screen region (tiles, sort-first: (x0, y0, x1, y1) px, half open;
+    None: the whole screen) and its share of the nodes (depth, sort-last:
+    (i, n): node k feeds it when k % n == i; None: every node)."""
+    view: int
+    region: tuple | None = None
+    share: tuple | None = None
+
+    def fed_by(self, node: int) -> bool:
+        return self.share is None or node % self.share[1] == self.share[0]
+
+
+def overlaps(win: np.ndarray, region: tuple) -> np.ndarray:
+    """Parameter sets whose triangle (window coordinates win, (M, 3, 3))
+    may cover a pixel of region: pixel (x, y) is drawn when its centre
+    (x + 1/2, y + 1/2) is inside, so the bounding box tested grows by one
+    pixel each way (conservative: a triangle sent to a region it misses
+    draws nothing there, it only costs time)."""
+    x0, y0, x1, y1 = region
+    lo, hi = win[:, :, :2].min(axis=1), win[:, :, :2].max(axis=1)
+    return ((hi[:, 0] >= x0 - 1) & (lo[:, 0] <= x1 + 1) & (hi[:, 1] >= y0 - 1) & (lo[:, 1] <= y1 + 1))
 
 
 def split_faces(n_faces: int, n_nodes: int, block: int = BLOCK) -> list[np.ndarray]:
@@ -120,6 +146,15 @@ class MannaNode:
         self.parts, self.part_start, self.block_vertices = (
             share if share is not None else node_share(mesh, faces, scene))
         self.cost = MannaCost(cfg)
+        self.dedicated = cfg["system"]["setup"] == "dedicated"
+        # node-local vertex ids of each face (vertex records: shared in a batch)
+        # and the part (object) of each face, in the node's face order
+        off = np.cumsum([0] + [pm.n_vertices for _, pm in self.parts])
+        self.face_verts = (np.concatenate([pm.faces.astype(np.int64) + o for (_, pm), o
+                                           in zip(self.parts, off)])
+                           if self.parts else np.zeros((0, 3), np.int64))
+        self.face_part = np.repeat(np.arange(len(self.parts)), [pm.n_faces for _, pm in self.parts])
+        self.n_verts = int(off[-1])
         self.batch = int(cfg["system"]["batch_size"])
         self.timeout = float(cfg["system"]["batch_timeout"])
         self.layout = cfg["visa"]["paramset_layout"]
@@ -135,11 +170,11 @@ class MannaNode:
         self.busy = as_float(s["busy"], "MANNA busy time")
         self.finish = as_float(s["finish"], "MANNA finish time")
 
-    def frame(self, f: int, chans, models, rm_jobs=()) -> list[Message]:
-        """rm_jobs: [(channel index, maps, lights, key, compute)] this node
+    def frame(self, f: int, chans, models, rm_jobs=(), units=None) -> list[Message]:
+        """rm_jobs: [(unit index, maps, lights, key, compute)] this node
         sends first (compute: it computes them, else they are in memory).
         The messages as objects (see frame_table for the same as arrays)."""
-        t = self.frame_table(f, chans, models, rm_jobs)
+        t = self.frame_table(f, chans, models, rm_jobs, units)
         msgs = []
         for i in range(len(t.seq)):
             ci, cnt = int(t.channel[i]), int(t.count[i])
@@ -154,10 +189,13 @@ class MannaNode:
                                 float(t.ready[i]), cnt, payload))
         return msgs
 
-    def frame_table(self, f: int, chans, models, rm_jobs=()) -> "MessageTable":
+    def frame_table(self, f: int, chans, models, rm_jobs=(), units=None) -> "MessageTable":
         """One frame of this node: geometry and setup for every channel
-        (manna.objects.ChannelScene), then its link messages as a table
-        (numbered in send order).  models: per object."""
+        (view: manna.objects.ChannelScene), then its link messages to each
+        VISA (units: [Unit], default one per view) as a table (numbered in
+        send order; `channel` is the unit).  models: per object."""
+        if units is None:
+            units = [Unit(v) for v in range(len(chans))]
         rm_ready, rm_ch, rm_n, rm_cnt, rm_maps = [], [], [], [], []
         t = 0.0
         done_keys = {}
@@ -178,19 +216,24 @@ class MannaNode:
         cyc = np.zeros((n, nch))
         outs, phases = [], []
         c = self.cost
+        tiled = {u.view for u in units if u.region is not None}
+        # the set-up work per parameter set: MANNA's own setup, or (dedicated)
+        # the triangle's index record; its vertices' records once per vertex
+        per_set = c.tri_record if self.dedicated else c.setup
+        per_vertex = c.transform + (c.vertex_record if self.dedicated else 0.0)
         for ci, ch in enumerate(chans):
             out, counts = parts_frame(self.parts, self.scene, self.cfg, ch, models)
             fate = out.stats["fate"]
             n_psets = np.bincount(out.stats["pset_source"], minlength=n) if n else np.zeros(0)
             cyc[:, ci] = (c.cull + (fate >= 2) * c.clip_test + (fate == 3) * c.clip
-                          + n_psets * c.setup)
+                          + n_psets * (per_set + (c.sort if ci in tiled else 0.0)))
             for (oi, pm), a, bv in zip(self.parts, self.part_start, self.block_vertices):
                 if not ch.drawn[oi]:       # culled as a whole by its bounding sphere
                     cyc[a:a + pm.n_faces, ci] = 0.0
                 elif pm.n_faces:
                     # each vertex is transformed once, before the triangles that use
                     # it: charged to the first triangle of each 32-face block
-                    cyc[a:a + pm.n_faces:BLOCK, ci] += bv * c.transform
+                    cyc[a:a + pm.n_faces:BLOCK, ci] += bv * per_vertex
             outs.append(out)
             phases.append(pset_phases(self.parts, self.scene, ch, counts))
         # triangle-major timeline: each triangle for every channel in turn
@@ -200,24 +243,41 @@ class MannaNode:
         cols = [[np.asarray(rm_ready, np.float64)], [np.asarray(rm_ch, np.int64)],
                 [np.asarray(rm_n, np.int64)], [np.asarray(rm_cnt, np.int64)],
                 [np.zeros(len(rm_ready), np.int64)], [np.zeros(len(rm_ready), np.int64)]]
-        for ci, out in enumerate(outs):
-            m = len(out.packed)
-            if m == 0:
+        for ui, u in enumerate(units):
+            out = outs[u.view]
+            if not len(out.packed) or not u.fed_by(self.id):
                 continue
-            self.streams[ci] = out
+            sel = None
+            if u.region is not None:
+                sel = np.nonzero(overlaps(out.win, u.region))[0]
+                if len(sel) == len(out.packed):
+                    sel = None
+                elif not len(sel):
+                    continue
+            src = out.stats["pset_source"]
+            ph = phases[u.view]
+            if sel is not None:
+                out = _subset(out, sel)
+                src, ph = src[sel], ph[sel]
+            self.streams[ui] = out
+            m = len(out.packed)
             rs = out.packed.shape[1]           # parameter set (+ extension record)
-            r = ready[out.stats["pset_source"], ci]
-            ph = phases[ci]
+            r = ready[src, u.view]
             # a batch never spans two phases (the VISA reloads RM slots between)
             cut = np.concatenate([[0], np.nonzero(np.diff(ph))[0] + 1, [m]])
+            cnts = []
             for a0, b0 in zip(cut[:-1], cut[1:]):
                 sent, a, cnt = batches(r[a0:b0], self.batch, self.timeout)
                 cols[0].append(sent)
-                cols[1].append(np.full(len(a), ci, np.int64))
+                cols[1].append(np.full(len(a), ui, np.int64))
                 cols[2].append(cnt * rs)
                 cols[3].append(cnt)
                 cols[4].append(a + a0)
                 cols[5].append(np.full(len(a), ph[a0], np.int64))
+                cnts.append(cnt)
+            if self.dedicated:           # the stream's batches in order: vertex records
+                nb = self._record_bytes(outs[u.view], src, np.concatenate(cnts), rs, chans[u.view])
+                cols[2][-len(cnts):] = np.split(nb, np.cumsum([len(x) for x in cnts])[:-1])
         ready_s, chan, nbytes, count, start, phase = (np.concatenate(x) for x in cols)
         nrm = len(rm_ready)
         is_rm = np.zeros(len(ready_s), bool)
@@ -236,6 +296,44 @@ class MannaNode:
         self.finish = compute_end
         self.stats = [o.stats for o in outs]
         return tab
+
+    def _record_bytes(self, view_out, src: np.ndarray, cnt: np.ndarray, rs: int, ch) -> np.ndarray:
+        """Link bytes of a VISA's stream of batches (cnt triangles each, src
+        the source face of each triangle in stream order) as vertex and
+        triangle records for its dedicated setup processor (visa.setupproc):
+        indexed batches into the node's vertex table there, each mesh vertex
+        sent once per frame, with the first batch that uses it.  A triangle
+        that is the only piece of an unclipped face indexes the face's mesh
+        vertices; a face cut into k pieces (clipped, or subdivided by dirty
+        Phong) sends its fan's k + 2 new vertices with its batch."""
+        nb = len(cnt)
+        bid = np.repeat(np.arange(nb, dtype=np.int64), cnt)
+        mult = np.bincount(view_out.stats["pset_source"], minlength=self.n_faces)
+        fate = view_out.stats["fate"]
+        simple = (mult[src] == 1) & (fate[src] != 3)
+        vid = self.face_verts[src[simple]]
+        _, first = np.unique(vid.reshape(-1), return_index=True)
+        nv = np.bincount(np.repeat(bid[simple], 3)[first], minlength=nb)
+        nf = max(self.n_faces, 1)
+        pair, k = np.unique(bid[~simple] * nf + src[~simple], return_counts=True)
+        fan = np.bincount(pair // nf, weights=k + 2, minlength=nb).astype(np.int64)
+        part = self.face_part[src]
+        change = np.concatenate([[False], (part[1:] != part[:-1]) & (bid[1:] == bid[:-1])])
+        runs = 1 + np.bincount(bid[change], minlength=nb)
+        layout = self.cfg["visa"]["paramset_layout"]
+        vb = setupproc.vertex_bytes(self.cfg["visa"]["shading"],
+                                    any(lt.coloured for lt in ch.lightings))
+        ext = rs - paramset.record_size(layout)
+        table = len(np.unique(vid)) + int(fan.sum())        # vertex table entries this frame
+        return setupproc.batch_bytes(nv + fan, cnt, runs, vb, ext, table)
+
+
+def _subset(out, sel: np.ndarray):
+    """The parameter sets sel of a node output, for one tile's VISA."""
+    st = {"pset_source": out.stats["pset_source"][sel], "fate": out.stats["fate"]}
+    return type(out)(out.packed[sel], None if out.side is None else out.side[sel], st,
+                     None if out.normals is None else out.normals[sel],
+                     None if out.win is None else out.win[sel])
 
 
 @dataclass

@@ -39,6 +39,7 @@ class NodeOutput:
     side: np.ndarray | None                 # (M, 3, 9) float64, phong only
     stats: dict = field(default_factory=dict)
     normals: np.ndarray | None = None       # (M, 3, 3) eye normals of what was set up
+    win: np.ndarray | None = None           # (M, 3, 3) window coordinates of what was set up
 
 
 def geometry(mesh, model, view, proj, width, height, face_index=None, *, need_clip=True,
@@ -111,7 +112,7 @@ def node_frame(mesh, cfg: dict, lighting: Lighting, model, view, proj, face_inde
     if sub is not None:                      # per-face stats back to the original faces
         st.update(sub)
         fold_to_parents(st, parent, face_index0, len(mesh0.faces), v["paramset_layout"])
-    return NodeOutput(packed, side, st, tris.normal[keep])
+    return NodeOutput(packed, side, st, tris.normal[keep], win[keep])
 
 
 def transp_byte(transparency: float) -> int:
@@ -141,6 +142,7 @@ def merge_outputs(outs, n_faces, record: int) -> NodeOutput:
     if live and live[0].side is not None:
         side = np.concatenate([o.side for o in live])
     normals = [o.normals for o in live if o.normals is not None]
+    wins = [o.win for o in live if o.win is not None]
     st: dict = {"object_culled": 0}
     src, fate = [], []
     for i, o in enumerate(outs):
@@ -160,4 +162,5 @@ def merge_outputs(outs, n_faces, record: int) -> NodeOutput:
     st["parameter_sets"] = int(len(st["pset_source"]))
     packed = np.concatenate(packed) if packed else np.zeros((0, rec), np.uint8)
     return NodeOutput(packed, side, st,
-                      np.concatenate(normals) if normals else np.zeros((0, 3, 3)))
+                      np.concatenate(normals) if normals else np.zeros((0, 3, 3)),
+                      np.concatenate(wins) if wins else np.zeros((0, 3, 3)))

@@ -257,7 +257,7 @@ def _run_and_write(cfg, args, tp, notes=(), resume=None) -> int:
         wall = time.perf_counter() - t0
         if args.animate:         # after the frames' wall time
             write_animations(cfg, args.out, args.frames, r.names, False)
-        stats = complete(stats, RUN, cfg, r.mesh, r.names, args.config, args.overrides, notes,
+        stats = complete(stats, RUN, cfg, r.mesh, r.unames, args.config, args.overrides, notes,
                          frame_warnings(r.scene, stats["per_frame"]), wall, tp.size)
         if trace is not None:
             trace.write(Path(args.out) / "trace.json")

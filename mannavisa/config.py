@@ -382,6 +382,19 @@ SCHEMA: dict[str, Key] = {
     "system.output": Key("str", "mono", one_of("mono", "stereo", "look-around"), "output mode"),
     "system.channels": Key("int", 1, between(1, 4), "VISA channels (default: from output)"),
     "system.manna_nodes": Key("int", 8, between(1, 1024), "MANNA nodes"),
+    "system.setup": Key("str", "manna", one_of("manna", "dedicated"),
+                        "where the parameter sets are computed: on the MANNA nodes (the paper's machine), "
+                        "or by a dedicated setup processor in front of each VISA, fed compact vertex "
+                        "records (sec. 7's 'specialized processor'; docs/architectures.md)"),
+    "system.decomposition": Key("str", "channels", one_of("channels", "tiles", "depth"),
+                                "how the VISAs share the views: one view per VISA (channels), each view's "
+                                "screen split into one region per VISA (tiles, sort-first), or each VISA "
+                                "drawing a share of the MANNA nodes, composited by depth (depth, sort-last)"),
+    "setup.sets_per_s": Key("float", 2.4e6, gt(0), "dedicated setup processor: parameter sets per second",
+                            prov=Prov("assumed", "a what-if: the processor sec. 7 asks for, built to "
+                                      "feed VISA at the 2.4 M parameter sets/s the paper says it could "
+                                      "take; lo half that, hi twice", "sets/s", "setup processor",
+                                      lo=1.2e6, hi=4.8e6)),
     "system.link_bandwidth": Key("float", 50e6, gt(0), "link bandwidth, bytes/s per direction",
                                  prov=Prov("paper", "sec. 2: 'The communication bandwidth per node amounts to "
                                            "2 x 50 Mbytes per second'; one link per node", "B/s", "network")),
@@ -432,6 +445,18 @@ SCHEMA: dict[str, Key] = {
     "manna.cycles_setup": Key("float", 280.0, ge(0), "cycles per parameter set: setup and packing",
                               prov=_i860("sort 10, 3 reciprocals 60, edges 15, planes 64, 18 "
                                          "conversions 72, packing + checksum 48: 280", 140.0, 560.0)),
+    "manna.cycles_vertex_record": Key("float", 24.0, ge(0), "cycles per vertex: its record for the dedicated setup processor (system.setup = dedicated)",
+                                      prov=_i860("x, y snapped to 1/256 px, z and three 16-bit normal "
+                                                 "components: 6 float->fixed conversions with clamps "
+                                                 "4 each: 24, once per transformed vertex", 12.0, 48.0)),
+    "manna.cycles_triangle_record": Key("float", 20.0, ge(0), "cycles per triangle: its index record for the dedicated setup processor",
+                                        prov=_i860("3 vertex look-ups in the batch's index table "
+                                                   "(hash, compare, store) 5 each + control byte 5: 20",
+                                                   10.0, 40.0)),
+    "manna.cycles_sort": Key("float", 16.0, ge(0), "cycles per parameter set: the tiles decomposition's region test",
+                             prov=_i860("the triangle's bounding box (4 compares, in setup's sort) "
+                                        "against the tile grid: 2 divides by table + 8 compares and "
+                                        "the destination mask: 16", 8.0, 32.0)),
     "manna.cycles_rm_entry": Key("float", 60.0, ge(0), "cycles per reflectance-map entry",
                                  prov=_i860("tan, normalise, table pow: 60 per entry", 30.0, 120.0)),
     "manna.cycles_rm_light": Key("float", 60.0, ge(0), "extra cycles per RM entry and light",
@@ -603,7 +628,7 @@ CHANNELS = {"mono": (1, 1), "stereo": (2, 2), "look-around": (2, 4)}
 DEFAULT_CHANNELS = {"mono": 1, "stereo": 2, "look-around": 4}
 
 
-def _check_channels(cfg: dict, explicit: set[str]):
+def _check_view_channels(cfg: dict, explicit: set[str]):
     sysc = cfg["system"]
     out = sysc["output"]
     if "system.channels" not in explicit:
@@ -616,6 +641,45 @@ def _check_channels(cfg: dict, explicit: set[str]):
         return (("system.channels", "system.output"),
                 f"system.channels: output '{out}' needs {need}, got {n}")
     return None
+
+
+#: VISAs per view (views: 1 mono, 2 stereo) a decomposition can split a
+#: view over; tiles: the screen regions' grid (columns, rows)
+TILE_GRID = {2: (2, 1), 3: (3, 1), 4: (2, 2)}
+
+
+def decomposition_layout(cfg: dict) -> tuple[int, int]:
+    """(views, VISAs per view) of the resolved config."""
+    sysc = cfg["system"]
+    if sysc["decomposition"] == "channels":
+        return int(sysc["channels"]), 1
+    views = CHANNELS[sysc["output"]][0]
+    return views, int(sysc["channels"]) // views
+
+
+def _check_decomposition(cfg: dict, explicit: set[str]):
+    sysc = cfg["system"]
+    dec, out, n = sysc["decomposition"], sysc["output"], int(sysc["channels"])
+    if dec == "channels":
+        return None
+    keys = ("system.decomposition", "system.channels", "system.output")
+    if out == "look-around":
+        return (keys, f"system.decomposition: {dec} splits mono or stereo views over several VISA; "
+                      "look-around's channels are views of their own (use channels)")
+    views = CHANNELS[out][0]
+    if n < 2 * views or n % views:
+        need = "2..4 VISA" if views == 1 else "4 VISA (two per eye)"
+        return (keys, f"system.decomposition: {dec} with output '{out}' needs {need} in "
+                      f"system.channels, got {n}")
+    return None
+
+
+def _check_channels(cfg: dict, explicit: set[str]):
+    if cfg["system"]["decomposition"] != "channels":
+        if "system.channels" not in explicit:
+            cfg["system"]["channels"] = DEFAULT_CHANNELS[cfg["system"]["output"]]
+        return _check_decomposition(cfg, explicit)
+    return _check_view_channels(cfg, explicit)
 
 
 CHECKS: list[Callable[[dict, set[str]], Any]] = [_check_camera, _check_camera_keys, _check_objects,

@@ -29,7 +29,8 @@ from .system.frames import frame_files, image_name
 RUN_KEYS = ("frames", "virtual_time_s", "bottleneck", "utilization", "links", "visa", "manna", "per_frame")
 
 SPLIT_LABEL = {"manna": "waiting for MANNA", "link": "waiting on the links",
-               "visa": "VISA rendering", "frame-buffer": "VISA frame-buffer stalls"}
+               "setup": "waiting in the setup processor", "visa": "VISA rendering",
+               "frame-buffer": "VISA frame-buffer stalls", "compositing": "depth compositing"}
 
 
 class RunDir:
@@ -100,6 +101,17 @@ def bottleneck_sentence(stats: dict, cfg: dict) -> str:
         top = max(stats["manna"], key=lambda m: m["busy"])
         return (f"The MANNA nodes limit this run: node {top['node']} computes {top['busy']:.1%} of the "
                 f"virtual time; more nodes, system.manna_nodes (now {s['manna_nodes']}), would move it.")
+    if b == "setup":
+        a = stats["architecture"]
+        return (f"The dedicated setup processors limit this run: the busiest is busy "
+                f"{max(a['setup_busy']):.1%} of the virtual time; a faster one, setup.sets_per_s (now "
+                f"{cfg['setup']['sets_per_s'] / 1e6:g} M/s), would move it.")
+    if b == "compositing":
+        top = max(stats["architecture"]["compositing_links"], key=lambda l: l["utilization"])
+        return (f"Depth compositing limits this run: {top['name']} carries pixels "
+                f"{top['utilization']:.1%} of the virtual time; more link bandwidth, "
+                f"system.link_bandwidth (now {s['link_bandwidth'] / 1e6:g} MB/s), or tiles "
+                f"(system.decomposition) would move it.")
     top = max(stats["visa"], key=lambda x: x["busy"])
     if b == "frame-buffer":
         return (f"The frame buffer limits this run: VISA {top['channel']} stalls on its banks for "
@@ -262,7 +274,8 @@ def build_html(rd: RunDir) -> str:
                ("polygons/s", f"{st.get('polygons_per_s', 0) / 1e3:.1f} K"),
                ("parameter sets", st.get("parameter_sets", "")),
                ("bottleneck", st["bottleneck"]),
-               ("utilisation", "  ".join(f"{k} {v:.1%}" for k, v in st["utilization"].items()))]
+               ("utilisation", "  ".join(f"{k} {v:.1%}" for k, v in st["utilization"].items()
+                                         if v is not None))]
     if "frames_per_s" in st:
         summary.insert(2, ("frames/s", f"{st['frames_per_s']:.1f}  (virtual)"))
     if "processes" in st:

@@ -21,7 +21,7 @@ RENDER, RUN = "render", "run"
 
 #: the parts of a frame's time, per_frame[].time_by_resource_s (named as
 #: the bottlenecks): what the VISA that finished the frame last was doing
-SPLIT_KEYS = ("manna", "link", "visa", "frame-buffer")
+SPLIT_KEYS = ("manna", "link", "setup", "visa", "frame-buffer", "compositing")
 
 #: key -> (type, meaning); "render:" / "run:" say where the two differ
 TOP_KEYS: dict[str, tuple[str, str]] = {
@@ -44,14 +44,26 @@ TOP_KEYS: dict[str, tuple[str, str]] = {
     "parameter_sets": ("integer", "parameter sets rendered, all frames and channels"),
     "parameter_set_bytes": ("integer", "bytes per parameter set on the link, with any extension record"),
     "pixels_written": ("integer", "pixels written into the frame buffers, all frames and channels"),
-    "bottleneck": ("string", "the busiest resource: `link`, `manna`, `visa`, `frame-buffer` (the VISA "
+    "bottleneck": ("string", "the busiest resource: `link`, `manna`, `setup`, `compositing`, `visa`, "
+                             "`frame-buffer` (the VISA "
                              "stalls on the banks more than half its busy time), or `none` (no work); "
                              "render models only `visa` and `frame-buffer`"),
-    "utilization": ("table", "`link`, `visa`, `manna`: busy fraction of the busiest of each "
-                             "(render: `link` and `manna` are null)"),
+    "utilization": ("table", "`link`, `visa`, `manna`, `setup`, `compositing`: busy fraction of the "
+                             "busiest of each (null where not modeled: render's `link` and `manna`; "
+                             "`setup` without system.setup = dedicated; `compositing` without "
+                             "system.decomposition = depth)"),
     "links": ("array of tables", "per directed crossbar link: `name`, `bytes`, `utilization` (render: empty)"),
     "visa": ("array of tables", "per channel: `channel`, `busy` and `fb_stall` as fractions of the run's time"),
     "manna": ("array of tables", "per MANNA node: `node`, `busy` fraction (render: empty)"),
+    "architecture": ("table or null", "run: the system options (docs/architectures.md) and what they "
+                                      "did: `setup` (`manna` or `dedicated`), `setup_sets_per_s` and "
+                                      "`setup_busy` (per VISA; null with manna), `link_bytes_per_triangle` "
+                                      "(parameter sets, or vertex and triangle records), `decomposition`, "
+                                      "`views`, `visas_per_view`, `polygons` (parameter sets MANNA made, "
+                                      "each view's once; polygons_per_s counts these), `overlap` (sets into "
+                                      "the VISAs / polygons: tiles send a triangle to every region it "
+                                      "overlaps), `compositing_links` (depth: `name`, `bytes`, "
+                                      "`utilization` of each VISA's pixels to its view's first); render: null"),
     "wire_bytes": ("integer or null", "bytes of the envelopes that carried the run between OS processes "
                                       "(not modeled traffic; render: null)"),
     "switches": ("table or null", "`topology` built (`single` or `clustered`; `auto` picks single while "
@@ -101,8 +113,11 @@ TIME_BY_RESOURCE: dict[str, str] = {
              "after it finished while a MANNA node still computed (render: 0)",
     "link": "it waited for a batch on its way over the links, and the time after it finished while a "
             "link was still busy (render: 0)",
+    "setup": "it waited for a batch in its dedicated setup processor (system.setup = dedicated; else 0)",
     "visa": "it rendered, loaded RM maps or initialised the FCM (its busy time less the bank stalls)",
     "frame-buffer": "it stalled on the frame-buffer banks",
+    "compositing": "after it finished, the depth compositing still ran (system.decomposition = depth; "
+                   "else 0)",
 }
 assert tuple(TIME_BY_RESOURCE) == SPLIT_KEYS
 
@@ -213,14 +228,16 @@ def render_stats(cfg: dict, names: list[str], per_channel_frames: list[dict], me
                           "link_bytes": None,
                           "bottleneck": bottleneck({"link": None, "visa": max((v["busy"] for v in fv), default=0.0),
                                                     "manna": None}, fv, n > 0),
-                          "time_by_resource_s": {"manna": 0.0, "link": 0.0, "visa": t - fb,
-                                                 "frame-buffer": fb},
+                          "time_by_resource_s": {"manna": 0.0, "link": 0.0, "setup": 0.0,
+                                                 "visa": t - fb, "frame-buffer": fb,
+                                                 "compositing": 0.0},
                           "channels": fst})
     total = float(sum(times))
     psets = int(sum(fr["parameter_sets"] for fr in per_frame))
     visa = [{"channel": n, "busy": busy[n] / total if total else 0.0,
              "fb_stall": stall[n] / total if total else 0.0} for n in names]
-    cand = {"link": None, "visa": max((v["busy"] for v in visa), default=0.0), "manna": None}
+    cand = {"link": None, "visa": max((v["busy"] for v in visa), default=0.0), "manna": None,
+            "setup": None, "compositing": None}
     return {
         "frames": len(per_frame),
         "virtual_time_s": times,
@@ -232,6 +249,7 @@ def render_stats(cfg: dict, names: list[str], per_channel_frames: list[dict], me
         "links": [],
         "visa": visa,
         "manna": [],
+        "architecture": None,
         "wire_bytes": None,
         "switches": None,
         "startup_rm_entries": None,

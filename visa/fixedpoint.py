@@ -86,6 +86,30 @@ SPEC_BITS = 12
 #: fields; the shader's 16-bit path takes s1.14 of them (0.011 degrees).
 POLAR_PATH_FRAC_BITS = N_FRAC_BITS - N_PATH_SHIFT
 
+# --- dedicated setup processor's input (system.setup = dedicated) ---------------
+#: Vertex record: x, y snapped to 1/2^SUBPIXEL_BITS px (10 integer bits
+#: cover 1024 px): 18 bits, sent in 3 bytes each; z u24.8 in 32 bits; the
+#: shading values in the normal shader's 16-bit path width (N_PATH_BITS):
+#: 3 normal components, 2 polar angles, or 1 (white) / 3 (coloured)
+#: Gouraud lightnesses.  Triangle record: 3 indices into the node's vertex
+#: table at the setup processor (1, 2 or 3 bytes: as many as the frame's
+#: table needs) and a control byte.  Each run of one object's triangles in a batch carries an
+#: attribute header (hue 16, saturation 8, transparency 8, ctrl 16, RM
+#: index and spare 16 bits: 8 bytes); a batch header holds the counts (4).
+VREC_XY_BYTES = 3
+VREC_Z_BYTES = 4
+VREC_VALUE_BYTES = N_PATH_BITS // 8
+TREC_CTRL_BYTES = 1
+SETUP_ATTR_BYTES = 8
+SETUP_BATCH_BYTES = 4
+
+# --- depth compositing (system.decomposition = depth) -----------------------
+#: A composited pixel crosses the link as its 24-bit colour (RGB_BITS x 3)
+#: and its 24-bit z (Z_BITS); each run of written pixels of a scanline has
+#: a 4-byte header (x 11, y 10, length 11 bits).
+COMPOSE_PIXEL_BYTES = (3 * RGB_BITS + Z_BITS) // 8
+COMPOSE_RUN_BYTES = 4
+
 # --- Z-filter (sec. 5) -------------------------------------------------------
 #: Frame counter memory: 8 bits per pixel; 2^8 - 1 = 255 segments, the most
 #: that keep "FC differs from every FCM entry at the start of a frame".

@@ -34,9 +34,17 @@ TIMELINE_COLUMNS = 5        # kind, start ps, end ps, count, delivery index
 
 
 class VisaNode:
-    def __init__(self, channel: int, name: str, cfg: dict, lighting, shade: bool = True):
+    def __init__(self, channel: int, name: str, cfg: dict, lighting, shade: bool = True,
+                 region: tuple | None = None, capture_depth: bool = False):
+        """region: (x0, y0, x1, y1), the screen region this VISA draws (a
+        tile; None: the display); capture_depth: keep each frame's written
+        pixels and their z (``written``, ``zmem``) for depth compositing."""
         self.channel, self.name = channel, name
         self.r = VisaRenderer(cfg, lighting, shade)
+        if region is not None:
+            self.r.set_region(*region)
+        self.capture_depth = capture_depth
+        self.written = self.zmem = None
         self.busy = 0.0
         self.stall = 0.0
         self.timeline = np.zeros((0, TIMELINE_COLUMNS), np.int64)
@@ -147,6 +155,11 @@ class VisaNode:
                 if j < len(bounds) - 2:
                     load(int(sel[bounds[j + 1]]))
         t_init = r.t
+        if self.capture_depth:
+            # the pixels this frame wrote (FCM == FC) and their z, before the
+            # frame counter moves on (sec. 5)
+            self.written = r.zf.fcm == r.zf.fc
+            self.zmem = r.zf.zmem.copy()
         st = r.end_frame()
         busy += (st["fcm_init_entries"] + r.rgb_stages) * r.t_pix
         t_drained = t_init + r.rgb_stages * r.t_pix

@@ -148,7 +148,9 @@ def frame_warnings(scene: RunScene, per_frame: list[dict]) -> list[str]:
     for fr in per_frame:
         f = fr["frame"]
         for ch in (channels(cfg, f) if scene.moving else scene.chans):
-            px = int(fr["channels"][ch.name].get("pixels_written", 0))
+            # the view's VISAs (several under tiles or depth: view.i)
+            px = sum(int(st.get("pixels_written", 0)) for k, st in fr["channels"].items()
+                     if k == ch.name or k.startswith(ch.name + "."))
             if px >= few:
                 continue
             if budget > 0:

@@ -123,7 +123,9 @@ for _k, _s in {
                  "n_maps": _int, "rm_size": _int, "data": (bytes, _rm_len)},
     "bundle": {"items": (list, None)},
     # rows: node, seq, channel, bytes, count, is_rm, wire bytes; ready: s
-    "descriptors": {"rows": (dict, _desc_rows), "ready": (dict, _f64_vector), "manna": (list, None)},
+    # view_sets: [[node, [parameter sets per view]]] (polygons, each view's once)
+    "descriptors": {"rows": (dict, _desc_rows), "ready": (dict, _f64_vector), "manna": (list, None),
+                    "view_sets": (list, None)},
     "schedule": {"channels": (list, None), "links": (list, None), "net_end": (float, None)},
     "result": {"channels": (list, None)},
 }.items():

@@ -26,16 +26,18 @@ from pathlib import Path
 
 import numpy as np
 
-from manna.node import MannaNode, node_share, split_faces
+from manna.node import MannaNode, Unit, node_share, split_faces
 from network.errors import WireError
 from network.host.wire import (MAX_ENVELOPE_BYTES, decode_envelope, encode_envelope, pack_array,
                                unpack_array)
 from network.model.links import HORIZON_TICKS, TICK, NetworkModel
 from network.model.topology import Topology
-from visa import paramset
+from visa import paramset, setupproc
+from visa import fixedpoint as fx
 from visa.node import TIMELINE_COLUMNS, TL_DRAIN, VisaNode
 from visa.state import copy_into
 
+from ..config import TILE_GRID, decomposition_layout
 from ..errors import ConfigError
 from ..output import write_png
 from ..progress import FrameProgress
@@ -171,6 +173,58 @@ def placement(n_nodes: int, n_chan: int, size: int):
     return node_rank, visa_rank
 
 
+def build_units(cfg: dict, views: list[str]):
+    """The VISAs of a run ([manna.node.Unit]) and their names: one per view
+    (system.decomposition = channels: named as the view), or each view's
+    share of system.channels VISAs (tiles: the screen regions of a
+    TILE_GRID, row by row; depth: node k feeds the view's VISA k mod n),
+    named view.i."""
+    nv, per = decomposition_layout(cfg)
+    dec = cfg["system"]["decomposition"]
+    if dec == "channels":
+        return [Unit(v) for v in range(len(views))], list(views)
+    w, h = int(cfg["display"]["width"]), int(cfg["display"]["height"])
+    units, names = [], []
+    for v, name in enumerate(views):
+        for i in range(per):
+            if dec == "tiles":
+                cols, rws = TILE_GRID[per]
+                cx, cy = i % cols, i // cols
+                reg = (cx * w // cols, cy * h // rws, (cx + 1) * w // cols, (cy + 1) * h // rws)
+                units.append(Unit(v, region=reg))
+            else:
+                units.append(Unit(v, share=(i, per)))
+            names.append(f"{name}.{i}")
+    return units, names
+
+
+def _depth_result(vn, shade: bool) -> dict:
+    """What a depth-compositing VISA sends rank 0: the pixels and scanline
+    runs it wrote this frame (the compositing traffic), and for the image
+    its written mask and z."""
+    m = vn.written.reshape(vn.r.height, vn.r.width)
+    runs = int(np.count_nonzero(m[:, 0])) + int(np.count_nonzero(m[:, 1:] & ~m[:, :-1]))
+    out = {"pixels": int(np.count_nonzero(m)), "runs": runs, "z": None, "mask": None}
+    if shade:
+        out["z"] = pack_array(vn.zmem)
+        out["mask"] = pack_array(vn.written)
+    return out
+
+
+def _check_depth(r, d, npix, shade):
+    who = f"rank {r}"
+    if not (isinstance(d, dict) and type(d.get("pixels")) is int and type(d.get("runs")) is int
+            and 0 <= d["runs"] <= d["pixels"] <= npix):
+        raise _bad(who, "depth-compositing result without valid pixel counts")
+    out = {"pixels": d["pixels"], "runs": d["runs"]}
+    if shade:
+        z, m = unpack_array(d["z"], who), unpack_array(d["mask"], who)
+        if z.dtype != np.uint32 or m.dtype != np.bool_ or z.shape != (npix,) or m.shape != (npix,):
+            raise _bad(who, "depth-compositing z or mask of the wrong type or size")
+        out["z"], out["written"] = z, m
+    return out
+
+
 IDLE_SLEEP_S = 0.0002       # polling interval of a rank waiting for the others
 
 #: id(mesh) -> (the mesh, {(nodes, node): node_share}): the runs of a study
@@ -206,20 +260,26 @@ class Run:
         self.rank, self.size = transport.rank, transport.size
         self.scene = RunScene(cfg, mesh)
         self.mesh = self.scene.mesh
-        self.chans = self.scene.chans
+        self.chans = self.scene.chans           # the views (mono; left, right; ch0..3)
         self.names = self.scene.names
         self.lightings = self.scene.lightings
         sysc = cfg["system"]
         self.n_nodes = int(sysc["manna_nodes"])
-        self.node_rank, self.visa_rank = placement(self.n_nodes, len(self.chans), self.size)
+        self.units, self.unames = build_units(cfg, self.names)
+        self.decomposition = sysc["decomposition"]
+        self.dedicated = sysc["setup"] == "dedicated"
+        n_vis = len(self.units)
+        self.node_rank, self.visa_rank = placement(self.n_nodes, n_vis, self.size)
         ranges = split_faces(len(self.mesh.faces), self.n_nodes)
         self.nodes = {k: MannaNode(k, ranges[k], self.mesh, cfg, self.scene.objects,
                                    _node_share(self.scene.objects, self.n_nodes, k, ranges[k])
                                    if mesh is not None else None)
                       for k in range(self.n_nodes) if self.node_rank[k] == self.rank}
-        self.visas = {c: VisaNode(c, self.chans[c].name, cfg, self.lightings[self.chans[c].name], shade)
-                      for c in range(len(self.chans)) if self.visa_rank[c] == self.rank}
-        self.topo = Topology.build(sysc["topology"], self.n_nodes, len(self.chans),
+        self.visas = {c: VisaNode(c, self.unames[c], cfg, self.lightings[self.names[u.view]], shade,
+                                  region=u.region, capture_depth=u.share is not None)
+                      for c, u in enumerate(self.units) if self.visa_rank[c] == self.rank}
+        self.shade = shade
+        self.topo = Topology.build(sysc["topology"], self.n_nodes, n_vis,
                                    nodes_per_cluster=int(sysc["nodes_per_cluster"]),
                                    grow=bool(sysc["grow_clusters"]))
         self.net = NetworkModel(self.topo, float(sysc["link_bandwidth"]), float(sysc["link_latency"]))
@@ -229,8 +289,13 @@ class Run:
         self.frame_times = []
         self.link_bytes = {}
         self.link_busy = {}
-        self.visa_busy = np.zeros(len(self.chans))
-        self.visa_stall = np.zeros(len(self.chans))
+        self.visa_busy = np.zeros(n_vis)
+        self.visa_stall = np.zeros(n_vis)
+        self.setup_busy = np.zeros(n_vis)         # dedicated setup processors
+        self.t_set_ps = setupproc.ps_per_set(cfg["setup"]["sets_per_s"])
+        self.compose_bytes = {}                   # depth compositing links: name -> bytes
+        self.compose_busy = {}
+        self.view_sets = 0                        # parameter sets MANNA made, each view once
         self.manna_busy = np.zeros(self.n_nodes)
         self.per_frame = []
         self.wire_bytes = 0
@@ -250,9 +315,10 @@ class Run:
         (start-up, not frame time): reported as startup_rm_entries, and as
         rm_loads of frame 0 (its first loads)."""
         self.startup_rm_entries = 0
-        self.startup_loads = {ci: 0 for ci in range(len(self.chans))}
+        self.startup_loads = {ci: 0 for ci in range(len(self.units))}
         fs = self.scene.state(0)
-        for ci, ch in enumerate(self.chans):
+        for ci, u in enumerate(self.units):
+            ch = self.chans[u.view]
             for ld in fs.plans[ch.name].early:
                 maps, computed = self.scene.maps(ch.name, ld, 0)
                 self.startup_rm_entries += int(maps.size) if computed else 0
@@ -279,9 +345,10 @@ class Run:
         if f + 1 < self.frames_total:
             todo.append((f + 1, "early"))
         jobs: dict[int, list] = {}
-        loads = {ci: [] for ci in range(len(self.chans))}
+        loads = {ci: [] for ci in range(len(self.units))}
         owner: dict = {}
-        for ci, ch in enumerate(self.chans):
+        for ci, u in enumerate(self.units):
+            ch = self.chans[u.view]
             for g, which in todo:
                 st = self.scene.state(g)
                 lts = st.chan(ch.name).lightings
@@ -331,8 +398,10 @@ class Run:
         rows = []
         ready = []
         manna_rows = []
+        view_sets = []
         for k, node in sorted(self.nodes.items()):
-            t = node.frame_table(f, fs.chans, fs.models, rm_jobs.get(k, ()))
+            t = node.frame_table(f, fs.chans, fs.models, rm_jobs.get(k, ()), self.units)
+            view_sets.append([k, [int(st["parameter_sets"]) for st in node.stats]])
             # one envelope per RM block and per channel's parameter-set
             # stream; the link messages (batches) are listed inside it
             wire_len = np.zeros(len(t.seq), np.int64)
@@ -344,7 +413,7 @@ class Run:
             for ci in sorted(node.streams):
                 out = node.streams[ci]
                 bt = t.stream_batches(ci)
-                phases = t.stream_phases(ci) if fs.chans[ci].n_phases > 1 else None
+                phases = t.stream_phases(ci) if fs.chans[self.units[ci].view].n_phases > 1 else None
                 data = proto.encode_psets(f, ci, k, int(bt[0, 0]), out.packed, self.layout, out.side, bt,
                                           phases)
                 per_rank[self.visa_rank[ci]].append(data)
@@ -359,7 +428,7 @@ class Run:
         desc = encode_envelope("descriptors", self.rank, {
             "rows": pack_array(np.concatenate(rows) if rows else np.zeros((0, 7), np.int64)),
             "ready": pack_array(np.concatenate(ready) if ready else np.zeros(0)),
-            "manna": manna_rows})
+            "manna": manna_rows, "view_sets": view_sets})
         gathered = self.tp.gather_bytes(desc, root=0)
         sched = plan = None
         # VISA side: decode everything first (all-or-nothing), then render
@@ -369,15 +438,16 @@ class Run:
             plan = self._decode_payloads(f, recv)
         self._idle()                      # every rank: a collective
         sched = decode_envelope(self.tp.bcast_bytes(sched, root=0), "schedule", "rank 0").body
-        _check_schedule(sched, len(self.chans))
+        _check_schedule(sched, len(self.units))
         if self.visas and plan is None:
             plan = self._decode_payloads(f, recv)
         results = []
         if self.visas:
             deliveries = self._deliveries(f, sched, plan)
             need = composite_planes(cfg, self.names) if (out_dir is not None and self.rank != 0) else {}
+            whole = self.decomposition != "channels"
             for c, vn in sorted(self.visas.items()):
-                chs = fs.chans[c]
+                chs = fs.chans[self.units[c].view]
                 if self.scene.objects.n_sets == 1:
                     vn.r.set_lighting(chs.lightings[0])       # follows the camera (path)
                     regs = None
@@ -392,12 +462,18 @@ class Run:
                 if f == 0:
                     st["rm_loads"] += self.startup_loads[c]
                 img = vn.r.image().copy()
-                self.images[self.names[c]] = img
-                if out_dir is not None:
-                    self._write(Path(out_dir) / image_name(f, self.names[c]), img)
                 res = {"channel": c, "stats": st, "image": None, "planes": [],
                        "timeline": pack_array(vn.timeline)}
-                planes = need.get(self.names[c], [])
+                if vn.capture_depth:
+                    res["depth"] = _depth_result(vn, self.shade)
+                if whole:
+                    # a share of a view: rank 0 composes the view (_compose)
+                    planes = [0, 1, 2] if self.shade else []
+                else:
+                    self.images[self.names[c]] = img
+                    if out_dir is not None:
+                        self._write(Path(out_dir) / image_name(f, self.names[c]), img)
+                    planes = need.get(self.names[c], [])
                 if planes:
                     res["image"] = np.ascontiguousarray(img[..., planes]).tobytes()
                     res["planes"] = list(planes)
@@ -514,7 +590,7 @@ class Run:
             if not hit.all():
                 i = int(ids[np.argmin(hit)])
                 raise WireError(f"frame {f}: no payload for message {i & 0xFFFFFF} of "
-                                f"manna node {i >> 24} (channel {self.names[c]}): "
+                                f"manna node {i >> 24} (channel {self.unames[c]}): "
                                 f"descriptor and payload disagree")
             e = plan["entry"][pos]
             is_rm = plan["is_rm"][e]
@@ -528,10 +604,18 @@ class Run:
 
     def _network(self, f, gathered) -> bytes:
         rows, ready, manna = [], [], []
+        view_sets = 0
         for r, data in enumerate(gathered):
             b = decode_envelope(data, "descriptors", f"rank {r}").body
             rw, rd = unpack_array(b["rows"], f"rank {r}"), unpack_array(b["ready"], f"rank {r}")
-            _check_descriptors(r, rw, rd, b["manna"], self.n_nodes, len(self.chans))
+            _check_descriptors(r, rw, rd, b["manna"], self.n_nodes, len(self.units))
+            vs = b.get("view_sets")
+            if not (isinstance(vs, list) and all(
+                    isinstance(x, list) and len(x) == 2 and isinstance(x[1], list)
+                    and len(x[1]) == len(self.chans)
+                    and all(type(n) is int and 0 <= n < (1 << 40) for n in x[1]) for x in vs)):
+                raise _bad(f"rank {r}", "bad parameter-set counts per view")
+            view_sets += sum(sum(x[1]) for x in vs)
             rows.append(rw)
             ready.append(rd)
             manna.extend(b["manna"])
@@ -541,18 +625,31 @@ class Run:
         rows, ready = rows[order], ready[order]
         ids = (rows[:, 0] << 24) | rows[:, 1]
         node_names = np.array([f"manna{k}" for k in range(self.n_nodes)], object)
-        visa_names = np.array([f"visa{c}" for c in range(len(self.chans))], object)
+        visa_names = np.array([f"visa{c}" for c in range(len(self.units))], object)
         msgs = {"msg_id": ids, "src": node_names[rows[:, 0]].tolist(),
                 "dst": visa_names[rows[:, 2]].tolist(), "nbytes": rows[:, 3],
                 "ready_time": ready, "order_key": rows[:, :2], "src_id": rows[:, 0], "dst_id": rows[:, 2]}
         res = self.net.simulate(msgs) if len(rows) else None
+        # the link's deliveries; with dedicated setup processors, the batches
+        # reach the VISA when set up (RM blocks go past to the RM memories)
+        arrive = np.asarray(res.delivery, np.float64) if res is not None else np.zeros(0)
+        self._frame_setup = {}
+        if self.dedicated and res is not None:
+            arrive = arrive.copy()
+            dl_ps = np.rint(arrive * 1e12).astype(np.int64)
+            for c in range(len(self.units)):
+                sel = np.nonzero((rows[:, 2] == c) & (rows[:, 5] == 0))[0]
+                sel = sel[np.argsort(dl_ps[sel], kind="stable")]     # FIFO, ties in send order
+                st_ps, en_ps = setupproc.schedule(dl_ps[sel], rows[sel, 4], self.t_set_ps)
+                arrive[sel] = en_ps * 1e-12
+                self._frame_setup[c] = (sel, st_ps, en_ps)
         chans = []
-        for c in range(len(self.chans)):
+        for c in range(len(self.units)):
             if res is None:
                 chans.append([pack_array(np.zeros(0, np.int64)), pack_array(np.zeros(0))])
                 continue
             sel = rows[:, 2] == c
-            chans.append([pack_array(ids[sel]), pack_array(res.delivery[sel])])
+            chans.append([pack_array(ids[sel]), pack_array(arrive[sel])])
         links = []
         if res is not None:
             busy = res.link_busy
@@ -562,31 +659,39 @@ class Run:
         self._frame_ready = ready
         self._frame_manna = manna
         self._frame_net = res
-        return encode_envelope("schedule", 0, {"channels": chans, "links": links,
-                                               "net_end": float(res.end_time) if res else 0.0})
+        self._frame_view_sets = view_sets
+        net_end = float(res.end_time) if res else 0.0
+        return encode_envelope("schedule", 0, {"channels": chans, "links": links, "net_end": net_end})
 
     def _collect(self, f, sched, res, out_dir):
         chst = {}
         parts = {}
         timelines = {}
+        depth = {}
         d = self.cfg["display"]
         h, w = int(d["height"]), int(d["width"])
         rows = self._frame_rows
-        delivered = {c: np.nonzero(rows[:, 2] == c)[0] for c in range(len(self.chans))}
+        n_vis = len(self.units)
+        delivered = {c: np.nonzero(rows[:, 2] == c)[0] for c in range(n_vis)}
         for r, data in enumerate(res):
             body = decode_envelope(data, "result", f"rank {r}").body
-            _check_result(r, body, len(self.chans), h * w)
+            _check_result(r, body, n_vis, h * w)
             for c in body["channels"]:
+                ci = c["channel"]
                 tl = unpack_array(c["timeline"], f"rank {r}")
-                _check_timeline(r, tl, len(delivered[c["channel"]]))
-                timelines[c["channel"]] = tl
-                chst[c["channel"]] = c["stats"]
+                _check_timeline(r, tl, len(delivered[ci]))
+                timelines[ci] = tl
+                chst[ci] = c["stats"]
                 if c.get("image") is not None:
-                    parts[c["channel"]] = (c["planes"], np.frombuffer(c["image"], np.uint8).reshape(
+                    parts[ci] = (c["planes"], np.frombuffer(c["image"], np.uint8).reshape(
                         h, w, len(c["planes"])))
+                if self.units[ci].share is not None:
+                    depth[ci] = _check_depth(r, c.get("depth"), h * w, self.shade)
+        comp = self._composite_timing(chst, depth)
         manna_end = max((m[1] for m in self._frame_manna), default=0.0)
         visa_end = max((s["end_s"] for s in chst.values()), default=0.0)
-        t = max(manna_end, visa_end, sched["net_end"])
+        comp_end = comp["end_ps"] / 1e12
+        t = max(manna_end, visa_end, sched["net_end"], comp_end)
         self.frame_times.append(t)
         for k, fin in self._frame_manna:
             self.manna_busy[k] += fin
@@ -596,9 +701,17 @@ class Run:
         for name, b, busy in sched["links"]:
             self.link_bytes[name] = self.link_bytes.get(name, 0) + b
             self.link_busy[name] = self.link_busy.get(name, 0.0) + busy
+        fr_setup = {}
+        for c, (sel, st_ps, en_ps) in self._frame_setup.items():
+            fr_setup[c] = float(int((en_ps - st_ps).sum()) / 1e12)
+            self.setup_busy[c] += fr_setup[c]
+        for name, (nb, busy_ps) in comp["links"].items():
+            self.compose_bytes[name] = self.compose_bytes.get(name, 0) + nb
+            self.compose_busy[name] = self.compose_busy.get(name, 0.0) + busy_ps / 1e12
         is_pset = rows[:, 5] == 0
         n_psets = int(rows[is_pset, 4].sum())
         self.psets += n_psets
+        self.view_sets += self._frame_view_sets
         self.pset_bytes += int(rows[is_pset, 3].sum())
         self.wire_bytes += int(rows[:, 6].sum())
         # the frame's own utilisations and bottleneck (stats() gives the run's)
@@ -607,9 +720,15 @@ class Run:
         fr_manna = manna_end / t if t > 0 else 0.0
         fr_v = [{"busy": st["busy_s"] / t, "fb_stall": st["fb_stall_s"] / t} if t > 0 else
                 {"busy": 0.0, "fb_stall": 0.0} for st in chst.values()]
+        cand = {"link": fr_link, "visa": fr_visa, "manna": fr_manna,
+                "setup": (max(fr_setup.values(), default=0.0) / t if t > 0 else 0.0)
+                if self.dedicated else None,
+                "compositing": (max((b for _, b in comp["links"].values()), default=0) / 1e12 / t
+                                if t > 0 else 0.0) if self.decomposition == "depth" else None}
         # the frame's timeline: where its time went, and the trace
+        link_dlv = self._frame_net.delivery if self._frame_net is not None else np.zeros(0)
         fr = RunFrame(rows, self._frame_ready, self._frame_manna, self._frame_net, timelines,
-                      delivered, self.names)
+                      delivered, self.unames, link_dlv, self._frame_setup, comp)
         split = fr.split({c: to_ps(s["fb_stall_s"]) for c, s in chst.items()})
         if self.trace is not None and self.trace.traced(f):
             fr.trace(self.trace, f, self._t_ps, self._links_seen, split)
@@ -620,11 +739,12 @@ class Run:
                                "rm_entries": int(rows[~is_pset, 4].sum()),
                                "rm_loads": int(sum(s.get("rm_loads", 0) for s in chst.values())),
                                "link_bytes": int(rows[:, 3].sum()),
-                               "bottleneck": bottleneck({"link": fr_link, "visa": fr_visa, "manna": fr_manna},
-                                                        fr_v, n_psets > 0),
+                               "bottleneck": bottleneck(cand, fr_v, n_psets > 0),
                                "time_by_resource_s": {k: v / 1e12 for k, v in split.items()},
-                               "channels": {self.names[c]: {k: v for k, v in s.items()}
+                               "channels": {self.unames[c]: {k: v for k, v in s.items()}
                                             for c, s in sorted(chst.items())}})
+        if self.decomposition != "channels" and self.shade:
+            self._compose(f, parts, depth, out_dir)
         if out_dir is None:
             return
         # each channel's own image was written by the rank that renders it;
@@ -637,13 +757,71 @@ class Run:
         for c, name in enumerate(self.names):
             if name not in need:
                 continue
-            if name in self.images and c in self.visas:
+            if name in self.images and (c in self.visas or self.decomposition != "channels"):
                 planes[name] = {p: self.images[name][..., p] for p in need[name]}
             else:
                 got, arr = parts[c]
                 planes[name] = {p: arr[..., i] for i, p in enumerate(got)}
-        kind, comp = composite(self.cfg, self.names, planes)
-        self._write(out / image_name(f, kind), comp)
+        kind, comp_img = composite(self.cfg, self.names, planes)
+        self._write(out / image_name(f, kind), comp_img)
+
+    def _composite_timing(self, chst, depth) -> dict:
+        """Depth compositing (sort-last): every other VISA of a view sends
+        the colour and z of the pixels it wrote (runs per scanline,
+        visa.fixedpoint COMPOSE_*) over the crossbar to the view's first
+        VISA, which merges them by z as they come.  That VISA's input link
+        takes the senders one after the other, in the order they finish
+        (ties: by VISA), once it has finished its own triangles; the merge
+        (a z compare and write per pixel, t_pixel) keeps up with the link,
+        so the view is done a pixel after the last byte arrives.  Returns
+        {"end_ps", "links": {name: (bytes, busy ps)}, "sends": [(sender,
+        receiver, start ps, end ps, bytes, pixels)]}."""
+        out = {"end_ps": 0, "links": {}, "sends": []}
+        if self.decomposition != "depth":
+            return out
+        bw = float(self.cfg["system"]["link_bandwidth"])
+        lat = to_ps(2 * float(self.cfg["system"]["link_latency"]))     # VISA -> crossbar -> VISA
+        t_pix = to_ps(float(self.cfg["visa"]["t_pixel"]))
+        for v in range(len(self.chans)):
+            us = [c for c, u in enumerate(self.units) if u.view == v]
+            c0, senders = us[0], us[1:]
+            free = to_ps(chst[c0]["end_s"])
+            order = sorted(senders, key=lambda c: (to_ps(chst[c]["end_s"]), c))
+            end = free
+            for c in order:
+                px, runs = depth[c]["pixels"], depth[c]["runs"]
+                nb = px * fx.COMPOSE_PIXEL_BYTES + runs * fx.COMPOSE_RUN_BYTES
+                start = max(to_ps(chst[c]["end_s"]), free)
+                free = start + (lat + int(round(nb / bw * 1e12)) if nb else 0)
+                out["links"][f"visa{c}->visa{c0}"] = (nb, free - start)
+                out["sends"].append((c, c0, start, free, nb, px))
+                end = free + (t_pix if nb else 0)
+            out["end_ps"] = max(out["end_ps"], end if senders else 0)
+        return out
+
+    def _compose(self, f, parts, depth, out_dir):
+        """One image per view from its VISAs' (rank 0): tiles put each
+        region together; depth takes at each pixel the nearest of the VISAs
+        that wrote it (equal z: the VISA of the lower share, i.e. the lower
+        index, wins; a single VISA keeps the triangle drawn first); where
+        none wrote, the background."""
+        for v, name in enumerate(self.names):
+            us = [c for c, u in enumerate(self.units) if u.view == v]
+            imgs = [parts[c][1] for c in us]
+            if self.decomposition == "tiles":
+                img = np.empty_like(imgs[0])
+                for c, im in zip(us, imgs):
+                    x0, y0, x1, y1 = self.units[c].region
+                    img[y0:y1, x0:x1] = im[y0:y1, x0:x1]
+            else:
+                hw = imgs[0].shape[:2]
+                z = np.stack([np.where(depth[c]["written"], depth[c]["z"], np.uint32(0xFFFFFFFF))
+                              .reshape(hw) for c in us])
+                win = np.argmin(z, axis=0)           # first minimum: the lower index
+                img = np.take_along_axis(np.stack(imgs), win[None, :, :, None], 0)[0]
+            self.images[name] = img
+            if out_dir is not None:
+                self._write(Path(out_dir) / image_name(f, name), img)
 
     # -- checkpoints (system/checkpoint.py) --------------------------------
     def roles(self) -> dict:
@@ -657,12 +835,14 @@ class Run:
         and the totals rank 0 keeps for stats.json."""
         return {"frames_done": int(self.frames_done),
                 "startup_rm_entries": int(self.startup_rm_entries),
-                "startup_loads": [int(self.startup_loads[c]) for c in range(len(self.chans))],
+                "startup_loads": [int(self.startup_loads[c]) for c in range(len(self.units))],
                 "frame_times": list(self.frame_times), "link_bytes": dict(self.link_bytes),
                 "link_busy": dict(self.link_busy), "visa_busy": self.visa_busy,
                 "visa_stall": self.visa_stall, "manna_busy": self.manna_busy,
                 "per_frame": self.per_frame, "wire_bytes": int(self.wire_bytes),
-                "psets": int(self.psets), "pset_bytes": int(self.pset_bytes)}
+                "psets": int(self.psets), "pset_bytes": int(self.pset_bytes),
+                "view_sets": int(self.view_sets), "setup_busy": self.setup_busy,
+                "compose_bytes": dict(self.compose_bytes), "compose_busy": dict(self.compose_busy)}
 
     def restore(self, s: dict) -> None:
         n = s["frames_done"]
@@ -678,42 +858,46 @@ class Run:
             self._rm_jobs(g)
         self.frames_done = n
         loads = s["startup_loads"]
-        if len(loads) != len(self.chans):
+        if len(loads) != len(self.units):
             raise ValueError("RM start-up loads: saved for another channel count")
         self.startup_loads = dict(enumerate(int(x) for x in loads))
         self.startup_rm_entries = s["startup_rm_entries"]
         for k in ("frame_times", "link_bytes", "link_busy", "per_frame", "wire_bytes", "psets",
-                  "pset_bytes"):
+                  "pset_bytes", "view_sets", "compose_bytes", "compose_busy"):
             setattr(self, k, s[k])
-        for k in ("visa_busy", "visa_stall", "manna_busy"):
+        for k in ("visa_busy", "visa_stall", "manna_busy", "setup_busy"):
             copy_into(getattr(self, k), s[k], k)
 
     # ------------------------------------------------------------------
     def stats(self) -> dict:
         total = float(sum(self.frame_times))
-        # bytes charged per parameter set (with any extension record)
+        frac = (lambda x: float(x / total) if total > 0 else 0.0)
+        # bytes charged per parameter set (with any extension record); with
+        # the dedicated setup processor, per triangle's vertex and index records
         rs = (self.pset_bytes // self.psets) if self.psets else paramset.record_size(self.layout)
         links = []
         for n in self.net.link_names:
             b = self.link_bytes.get(n, 0)
-            links.append({"name": n, "bytes": int(b),
-                          "utilization": (self.link_busy.get(n, 0.0) / total) if total > 0 else 0.0})
-        visa = [{"channel": self.names[c], "busy": float(self.visa_busy[c] / total) if total else 0.0,
-                 "fb_stall": float(self.visa_stall[c] / total) if total else 0.0}
-                for c in range(len(self.chans))]
-        manna = [{"node": k, "busy": float(self.manna_busy[k] / total) if total else 0.0}
-                 for k in range(self.n_nodes)]
+            links.append({"name": n, "bytes": int(b), "utilization": frac(self.link_busy.get(n, 0.0))})
+        visa = [{"channel": self.unames[c], "busy": frac(self.visa_busy[c]),
+                 "fb_stall": frac(self.visa_stall[c])} for c in range(len(self.units))]
+        manna = [{"node": k, "busy": frac(self.manna_busy[k])} for k in range(self.n_nodes)]
         u_link = max((l["utilization"] for l in links), default=0.0)
         u_visa = max((v["busy"] for v in visa), default=0.0)
         u_manna = max((m["busy"] for m in manna), default=0.0)
-        cand = {"link": u_link, "visa": u_visa, "manna": u_manna}
+        compose = [{"name": n, "bytes": int(self.compose_bytes[n]),
+                    "utilization": frac(self.compose_busy[n])} for n in sorted(self.compose_bytes)]
+        cand = {"link": u_link, "visa": u_visa, "manna": u_manna,
+                "setup": max((frac(b) for b in self.setup_busy), default=0.0) if self.dedicated else None,
+                "compositing": max((c["utilization"] for c in compose), default=0.0)
+                if self.decomposition == "depth" else None}
         bott = bottleneck(cand, visa, self.psets > 0)
         used = self.topo.used_switches([self.topo.route(f"manna{k}", f"visa{c}")
-                                        for k in range(self.n_nodes) for c in range(len(self.chans))])
+                                        for k in range(self.n_nodes) for c in range(len(self.units))])
         return {
             "frames": len(self.frame_times),
             "virtual_time_s": self.frame_times,
-            "polygons_per_s": self.psets / total if total > 0 else 0.0,
+            "polygons_per_s": self.view_sets / total if total > 0 else 0.0,
             "parameter_sets": int(self.psets),
             "parameter_set_bytes": rs,
             "bottleneck": bott,
@@ -721,6 +905,18 @@ class Run:
             "links": links,
             "visa": visa,
             "manna": manna,
+            "architecture": {
+                "setup": "dedicated" if self.dedicated else "manna",
+                "setup_sets_per_s": float(self.cfg["setup"]["sets_per_s"]) if self.dedicated else None,
+                "setup_busy": [frac(b) for b in self.setup_busy] if self.dedicated else None,
+                "link_bytes_per_triangle": (self.pset_bytes / self.psets) if self.psets else None,
+                "decomposition": self.decomposition,
+                "views": list(self.names),
+                "visas_per_view": len(self.units) // len(self.chans),
+                "polygons": int(self.view_sets),
+                "overlap": (self.psets / self.view_sets) if self.view_sets else None,
+                "compositing_links": compose,
+            },
             "wire_bytes": int(self.wire_bytes),
             "switches": {"total": len(self.topo.switches),
                          "simulated": len(used), "topology": self.topo.kind},

@@ -42,7 +42,8 @@ PS_PER_US = 10 ** 6
 # trace processes, in display order; a new kind of resource picks an
 # order number between (e.g. a setup processor 25, a compositor 45)
 FRAMES, MANNA, LINKS, VISA = "frames", "MANNA nodes", "network links", "VISA"
-GROUP_ORDER = {FRAMES: 10, MANNA: 20, LINKS: 30, VISA: 40}
+SETUP, COMPOSE = "setup processors", "depth compositing"
+GROUP_ORDER = {FRAMES: 10, MANNA: 20, LINKS: 30, SETUP: 35, VISA: 40, COMPOSE: 45}
 
 VISA_SLICE = {TL_TRIANGLES: "triangles", TL_WAIT: "wait for data", TL_RM_LOAD: "RM load",
               TL_DRAIN: "RGB pipeline drain", TL_FCM_INIT: "Z-filter init"}
@@ -216,8 +217,17 @@ class RunFrame:
     ends, the network model's result, and each VISA's timeline with the
     message ids of its deliveries."""
 
-    def __init__(self, rows, ready, manna, net, timelines, delivered, names):
+    def __init__(self, rows, ready, manna, net, timelines, delivered, names, link_dlv=None,
+                 setup=None, compose=None):
+        """link_dlv: each row's delivery by the links (s; before a dedicated
+        setup processor); setup: {VISA: (rows, start ps, end ps)} of its
+        setup processor's batches; compose: the depth compositing's
+        (Run._composite_timing)."""
         self.rows = rows
+        self.dlv_ps = (np.rint(np.asarray(link_dlv, np.float64) * PS_PER_S).astype(np.int64)
+                       if link_dlv is not None and len(link_dlv) == len(rows) else None)
+        self.setup = setup or {}
+        self.compose = compose or {"end_ps": 0, "links": {}, "sends": []}
         self.ready_ps = np.rint(np.asarray(ready, np.float64) * PS_PER_S).astype(np.int64)
         self.manna = {int(k): to_ps(fin) for k, fin in manna}
         self.net = net
@@ -227,16 +237,19 @@ class RunFrame:
         self.visa_end = {c: int(tl[-1, 2]) if len(tl) else 0 for c, tl in timelines.items()}
         self.manna_end = max(self.manna.values(), default=0)
         self.net_end = int(net.end_ticks) if net is not None else 0
-        self.end = max(self.manna_end, self.net_end, max(self.visa_end.values(), default=0))
+        self.compose_end = int(self.compose["end_ps"])
+        self.end = max(self.manna_end, self.net_end, max(self.visa_end.values(), default=0),
+                       self.compose_end)
 
     def split(self, fb_stall: dict) -> dict:
         """The frame's time split by what the VISA that finished last was
         doing: rendering (visa), stalled on the frame-buffer banks
         (frame-buffer, the kernel's bank stalls: fb_stall {channel: ps}),
-        or waiting for a batch that was still being computed (manna) or
-        was on its way over the links (link); after it finished, the
-        resource that ended the frame.  Integer picoseconds, summing to the
-        frame's time."""
+        or waiting for a batch that was still being computed (manna), was
+        on its way over the links (link) or in the dedicated setup
+        processor (setup); after it finished, the resource that ended the
+        frame (depth compositing: compositing).  Integer picoseconds,
+        summing to the frame's time."""
         out = dict.fromkeys(SPLIT_KEYS, 0)
         if not self.timelines:
             return out
@@ -252,10 +265,18 @@ class RunFrame:
         has = w[:, 4] >= 0
         rdy[has] = self.ready_ps[self.delivered[c][w[has, 4]]]
         cut = np.clip(rdy, w[:, 1], w[:, 2])
+        dlv = w[:, 2].copy()
+        if self.dlv_ps is not None and self.setup:
+            dlv[has] = self.dlv_ps[self.delivered[c][w[has, 4]]]
+        cut2 = np.clip(dlv, cut, w[:, 2])
         out["manna"] = int((cut - w[:, 1]).sum())
-        out["link"] = int((w[:, 2] - cut).sum())
+        out["link"] = int((cut2 - cut).sum())
+        out["setup"] = int((w[:, 2] - cut2).sum())
         tail = self.end - self.visa_end[c]
-        out["manna" if self.manna_end >= self.net_end else "link"] += tail
+        if tail > 0 and self.compose_end >= max(self.manna_end, self.net_end):
+            out["compositing"] += tail
+        else:
+            out["manna" if self.manna_end >= self.net_end else "link"] += tail
         return out
 
     # -- trace events ------------------------------------------------------
@@ -269,6 +290,25 @@ class RunFrame:
         self._trace_manna(tr, f, t0)
         self._trace_links(tr, t0, links_seen)
         self._trace_visa(tr, f, t0)
+        self._trace_setup(tr, t0)
+        self._trace_compose(tr, t0)
+
+    def _trace_setup(self, tr, t0):
+        for c in sorted(self.setup):
+            sel, st, en = self.setup[c]
+            if not len(sel):
+                continue
+            r = self.rows[sel]
+            tr.track(SETUP, f"setup{c} ({self.names[c]})", key=(c,))
+            tr.slices(SETUP, f"setup{c} ({self.names[c]})", "set-up", t0 + st, t0 + en,
+                      {"manna_node": r[:, 0], "message": r[:, 1], "parameter_sets": r[:, 4]})
+
+    def _trace_compose(self, tr, t0):
+        for snd, rcv, a, b, nb, px in self.compose["sends"]:
+            name = f"visa{snd}->visa{rcv}"
+            tr.track(COMPOSE, name, key=(rcv, snd))
+            if b > a:
+                tr.slice(COMPOSE, name, "pixels", t0 + a, t0 + b, {"bytes": nb, "pixels": px})
 
     def _trace_manna(self, tr, f, t0):
         rows = self.rows
