@@ -1,0 +1,235 @@
+"""What-if architectures (docs/architectures.md): the dedicated setup
+processor (system.setup) and one view rendered by several VISA
+(system.decomposition = tiles | depth).
+
+* the setup processor's FIFO server against its closed form, and its
+  record sizes from the fixed-point widths;
+* images: the same parameter sets computed in another place, or the same
+  view split over VISAs, give the single-VISA image byte for byte (depth:
+  equal z excepted; a scene with coincident faces shows the tie rule);
+* throughput: the dedicated path and the tiles lift the link-bound figure
+  and move the bottleneck; tiles report their overlap, depth its
+  compositing traffic;
+* time_by_resource_s still sums to each frame's time;
+* bad layouts and rates are one-line errors naming the keys.
+"""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+import runutil as U
+from mannavisa.config import load_config
+from mannavisa.errors import ConfigError
+from mannavisa.system.run import Run, build_units, run
+from network.host.transport import InprocTransport
+from visa import fixedpoint as fx
+from visa import setupproc
+
+SMALL = ("display.width=192", "display.height=160", "scene.polygon_pixels=15")
+
+
+def go(name, *sets, frames=1, shade=True):
+    cfg = load_config(U.config(name), [*SMALL, *sets])
+    st_, r = run(cfg, InprocTransport(), frames=frames, shade=shade)
+    return st_, r
+
+
+# -- the setup processor alone ---------------------------------------------------
+
+@settings(max_examples=200, deadline=None)
+@given(st.lists(st.tuples(st.integers(0, 10 ** 6), st.integers(0, 200)), max_size=40),
+       st.integers(1, 5000))
+def test_setup_schedule_is_a_fifo_server(batches, t_set):
+    arr = np.sort(np.array([a for a, _ in batches], np.int64))
+    cnt = np.array([c for _, c in batches], np.int64)
+    s, e = setupproc.schedule(arr, cnt, t_set)
+    rs, re = setupproc.reference_schedule(arr, cnt, t_set)
+    assert (s == rs).all() and (e == re).all()
+    assert (s >= arr).all() and (e - s == cnt * t_set).all()
+    assert (s[1:] >= e[:-1]).all()          # one batch at a time, in order
+
+
+def test_record_sizes_follow_the_widths():
+    # x, y 3 bytes (18 bits: 10 integer + 8 sub-pixel), z 4, values 2 each
+    assert setupproc.vertex_bytes("reflectance-map", False) == 6 + 4 + 3 * 2
+    assert setupproc.vertex_bytes("gouraud", False) == 6 + 4 + 2
+    assert setupproc.vertex_bytes("gouraud", True) == 6 + 4 + 6
+    assert setupproc.vertex_bytes("polar-angle", False) == 6 + 4 + 4
+    assert fx.VREC_XY_BYTES * 8 >= 10 + fx.SUBPIXEL_BITS
+    assert setupproc.triangle_bytes(256) == 4 and setupproc.triangle_bytes(257) == 7
+    assert setupproc.triangle_bytes(1 << 17) == 10
+    b = setupproc.batch_bytes([10, 0], [20, 5], [1, 2], 16, 0, 1000)
+    assert b.tolist() == [4 + 8 + 160 + 20 * 7, 4 + 16 + 5 * 7]
+
+
+# -- dedicated setup: same image, fewer bytes, the link no longer the limit -----------
+
+@pytest.mark.parametrize("name", ["mono", "stereo"])
+def test_dedicated_setup_gives_the_same_images(name):
+    a, ra = go(name)
+    b, rb = go(name, "system.setup=dedicated")
+    assert set(ra.images) == set(rb.images)
+    for k in ra.images:
+        assert np.array_equal(ra.images[k], rb.images[k]), k
+    assert a["parameter_sets"] == b["parameter_sets"]
+    assert b["architecture"]["setup"] == "dedicated"
+    assert a["utilization"]["setup"] is None and b["utilization"]["setup"] > 0
+    # vertex and index records cost less than a 96-byte parameter set
+    assert b["architecture"]["link_bytes_per_triangle"] < 0.5 * a["architecture"]["link_bytes_per_triangle"]
+
+
+def test_dedicated_lifts_the_link_bound_sphere():
+    """The paper's case: the 15-pixel sphere on its 1280x1024 display at
+    50 MB/s, with enough MANNA nodes (24)."""
+    sets = ("display.width=1280", "display.height=1024", "system.manna_nodes=24")
+    a, _ = go("mono", *sets, shade=False)
+    b, _ = go("mono", *sets, "system.setup=dedicated", shade=False)
+    assert a["bottleneck"] == "link"
+    assert b["bottleneck"] != "link"
+    assert b["polygons_per_s"] >= 1.5 * a["polygons_per_s"]
+
+
+def test_a_slow_setup_processor_is_the_bottleneck():
+    b, _ = go("mono", "system.setup=dedicated", "setup.sets_per_s=2e5", "system.manna_nodes=16")
+    assert b["bottleneck"] == "setup"
+    assert b["utilization"]["setup"] > 0.9
+    # and the frames' time splits show it: the VISA waited in the setup processor
+    assert sum(f["time_by_resource_s"]["setup"] for f in b["per_frame"]) > 0.5 * sum(b["virtual_time_s"])
+
+
+def test_dedicated_bytes_count_shared_vertices():
+    """A vertex travels once per frame: the records of a closed mesh cost
+    fewer than 3 vertices per triangle."""
+    b, _ = go("mono", "system.setup=dedicated")
+    per = b["architecture"]["link_bytes_per_triangle"]
+    vb = setupproc.vertex_bytes("reflectance-map", False)
+    assert per < 2.5 * vb + setupproc.triangle_bytes(1 << 16)
+
+
+# -- tiles and depth: the composed image equals one VISA's -------------------------
+
+@pytest.mark.parametrize("name,dec,n", [("mono", "tiles", 2), ("mono", "tiles", 3), ("mono", "tiles", 4),
+                                        ("stereo", "tiles", 4), ("mono", "depth", 2),
+                                        ("mono", "depth", 4), ("stereo", "depth", 4)])
+def test_decomposed_view_equals_one_visa(name, dec, n):
+    a, ra = go(name, "scene.spin_deg_per_frame=7", frames=2)
+    b, rb = go(name, "scene.spin_deg_per_frame=7", f"system.decomposition={dec}", f"system.channels={n}",
+               frames=2)
+    assert set(rb.images) == set(ra.images)
+    for k in ra.images:
+        assert np.array_equal(ra.images[k], rb.images[k]), k
+    assert len(b["visa"]) == n
+    arch = b["architecture"]
+    assert arch["decomposition"] == dec and arch["visas_per_view"] * len(arch["views"]) == n
+    assert arch["polygons"] == a["parameter_sets"]
+    if dec == "tiles":
+        assert arch["overlap"] > 1.0 and b["parameter_sets"] > a["parameter_sets"]
+    else:
+        assert arch["overlap"] == 1.0 and b["parameter_sets"] == a["parameter_sets"]
+        assert len(arch["compositing_links"]) == n - len(arch["views"])
+        assert all(l["bytes"] > 0 for l in arch["compositing_links"])
+    for f in b["per_frame"]:
+        assert sum(f["time_by_resource_s"].values()) == pytest.approx(f["virtual_time_s"], rel=1e-9, abs=1e-12)
+
+
+def test_tile_regions_cover_the_screen_once():
+    cfg = load_config(U.config("mono"), [*SMALL, "system.decomposition=tiles", "system.channels=4"])
+    units, names = build_units(cfg, ["mono"])
+    cover = np.zeros((160, 192), np.int64)
+    for u in units:
+        x0, y0, x1, y1 = u.region
+        cover[y0:y1, x0:x1] += 1
+    assert (cover == 1).all()
+    assert names == ["mono.0", "mono.1", "mono.2", "mono.3"]
+
+
+def test_depth_tie_rule_lower_visa_wins():
+    """The compositing VISA's rule, pixel by pixel: the nearer written
+    pixel; equal z: the lower VISA (share) of the view; none written: the
+    background."""
+    cfg = load_config(U.config("mono"), [*SMALL, "system.decomposition=depth", "system.channels=3"])
+    r = Run(cfg, InprocTransport())
+    h, w = 160, 192
+    rng = np.random.default_rng(5)
+    imgs = [rng.integers(0, 256, (h, w, 3), dtype=np.uint8) for _ in range(3)]
+    z = [rng.integers(0, 4, h * w).astype(np.uint32) for _ in range(3)]     # many ties
+    wr = [rng.random(h * w) < 0.6 for _ in range(3)]
+    parts = {c: ([0, 1, 2], imgs[c]) for c in range(3)}
+    depth = {c: {"z": z[c], "written": wr[c]} for c in range(3)}
+    r._compose(0, parts, depth, None)
+    got = r.images["mono"].reshape(-1, 3)
+    for p in range(0, h * w, 7):
+        cands = [(int(z[c][p]), c) for c in range(3) if wr[c][p]]
+        c = min(cands)[1] if cands else 0        # unwritten: VISA .0's background
+        assert (got[p] == imgs[c].reshape(-1, 3)[p]).all(), p
+
+
+def test_depth_compositing_traffic_counts_written_pixels():
+    b, r = go("mono", "system.decomposition=depth", "system.channels=2")
+    link = b["architecture"]["compositing_links"][0]
+    px = b["per_frame"][0]["channels"]["mono.1"]["pixels_written"]
+    # each written pixel once: colour and z, plus a header per run
+    assert link["bytes"] >= px * fx.COMPOSE_PIXEL_BYTES
+    assert link["bytes"] <= px * (fx.COMPOSE_PIXEL_BYTES + fx.COMPOSE_RUN_BYTES)
+    assert b["utilization"]["compositing"] > 0
+
+
+def test_tiles_scale_the_link_bound_throughput():
+    """4 tiles on the evenly spread sphere: more than 3x one VISA's link-bound rate."""
+    sets = ("display.width=640", "display.height=512", "system.manna_nodes=32")
+    a, _ = go("mono", *sets, shade=False)
+    b, _ = go("mono", *sets, "system.decomposition=tiles", "system.channels=4", shade=False)
+    assert a["bottleneck"] == "link"
+    assert b["polygons_per_s"] >= 3.0 * a["polygons_per_s"]
+    assert 1.0 < b["architecture"]["overlap"] < 1.2
+
+
+# -- determinism at any process count -------------------------------------------------
+
+needs_mpiexec = pytest.mark.skipif(not U.mpiexec().exists(), reason="no mpiexec next to the Python interpreter")
+
+
+@needs_mpiexec
+@pytest.mark.parametrize("sets", [("system.setup=dedicated", "system.decomposition=tiles", "system.channels=4"),
+                                  ("system.decomposition=depth", "system.channels=3")])
+def test_architectures_are_the_same_on_any_process_count(tmp_path, sets):
+    outs = {}
+    for how in ("embedded", 3):
+        out = tmp_path / str(how)
+        kw = {"embedded": True} if how == "embedded" else {"np_": how}
+        res = U.run_job("mono", out, *SMALL, "system.manna_nodes=6", "scene.spin_deg_per_frame=5", *sets,
+                        frames=2, timeout=240, **kw)
+        assert res.returncode == 0, res
+        outs[how] = (U.comparable(U.load_stats(out)), U.read_pngs(out))
+    assert U.diff_stats(outs["embedded"][0], outs[3][0]) == []
+    assert outs["embedded"][1].keys() == outs[3][1].keys() == {"frame0000-mono.png", "frame0001-mono.png"}
+    for k in outs[3][1]:
+        assert np.array_equal(outs["embedded"][1][k], outs[3][1][k])
+
+
+# -- bad input -----------------------------------------------------------------------
+
+@pytest.mark.parametrize("sets,keys", [
+    (("system.decomposition=tiles",), ("system.decomposition", "system.channels")),
+    (("system.decomposition=depth", "system.channels=1"), ("system.decomposition", "system.channels")),
+    (("system.output='stereo'", "system.decomposition=tiles", "system.channels=3"),
+     ("system.decomposition", "system.channels", "stereo")),
+    (("system.output='look-around'", "system.decomposition=depth", "system.channels=4"),
+     ("system.decomposition", "look-around")),
+    (("setup.sets_per_s=0",), ("setup.sets_per_s",)),
+    (("setup.sets_per_s=-1e6",), ("setup.sets_per_s",)),
+    (("system.setup='fpga'",), ("system.setup",)),
+])
+def test_bad_architecture_is_one_line_naming_the_keys(tmp_path, sets, keys):
+    with pytest.raises(ConfigError) as e:
+        load_config(U.config("mono"), sets)
+    msg = str(e.value)
+    assert "\n" not in msg and all(k in msg for k in keys), msg
+    res = U.run_cli(["run", U.config("mono"), "--out", str(tmp_path / "o"), *U.sets(*sets)])
+    assert res.returncode == 2
+    lines = res.stderr.strip().splitlines()
+    assert len(lines) == 1 and "Traceback" not in res.stderr and all(k in lines[0] for k in keys)
+    assert not (tmp_path / "o").exists()
