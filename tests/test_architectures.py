@@ -233,3 +233,24 @@ def test_bad_architecture_is_one_line_naming_the_keys(tmp_path, sets, keys):
     lines = res.stderr.strip().splitlines()
     assert len(lines) == 1 and "Traceback" not in res.stderr and all(k in lines[0] for k in keys)
     assert not (tmp_path / "o").exists()
+
+
+def test_trace_shows_setup_processors_and_compositing():
+    import json
+
+    from mannavisa.system.trace import Trace
+    cfg = load_config(U.config("mono"), [*SMALL, "system.setup=dedicated", "system.decomposition=depth",
+                                         "system.channels=2"])
+    tr = Trace(range(1))
+    st_, r = run(cfg, InprocTransport(), frames=1, trace=tr)
+    ev = json.loads(tr.to_bytes())["traceEvents"]
+    procs = {e["pid"]: e["args"]["name"] for e in ev if e["name"] == "process_name"}
+    setup = [e for e in ev if e["ph"] == "X" and procs[e["pid"]] == "setup processors"]
+    comp = [e for e in ev if e["ph"] == "X" and procs[e["pid"]] == "depth compositing"]
+    frame = next(e for e in ev if e["ph"] == "X" and procs[e["pid"]] == "frames")
+    assert sum(e["args"]["parameter_sets"] for e in setup) == st_["parameter_sets"]
+    assert len(comp) == 1 and comp[0]["args"]["bytes"] == st_["architecture"]["compositing_links"][0]["bytes"]
+    end = float(frame["ts"]) + float(frame["dur"])
+    assert all(float(e["ts"]) + float(e["dur"]) <= end + 1e-6 for e in setup + comp)
+    # the compositing ends the frame, a pixel after its last byte
+    assert float(comp[0]["ts"]) + float(comp[0]["dur"]) + cfg["visa"]["t_pixel"] * 1e6 == pytest.approx(end)

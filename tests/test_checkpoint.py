@@ -299,6 +299,29 @@ def test_resume_of_a_scene_of_objects_equals_uninterrupted(name, tmp_path, capsy
     assert sum(pf["channels"][c]["rm_loads"] for pf in st["per_frame"] for c in pf["channels"]) > 0
 
 
+@pytest.mark.parametrize("arch", [("system.setup=dedicated", "system.decomposition=tiles", "system.channels=4"),
+                                  ("system.decomposition=depth", "system.channels=4")])
+def test_resume_of_a_decomposed_stereo_run_equals_uninterrupted(arch, tmp_path, capsys):
+    """Issue 12's options: the setup processors' and compositing links'
+    totals, the per-view counts and each share's VISA state come back; the
+    composed views and the anaglyph end as the uninterrupted run's."""
+    args = ["run", U.config("stereo"), "--frames", "5", "--checkpoint-every", "2",
+            *U.sets(*SCENE, *arch), "--embedded"]
+    full, stopped = tmp_path / "full", tmp_path / "stopped"
+    assert cli.main(args[:1] + ["--out", str(full)] + args[1:]) == 0
+    mp = pytest.MonkeyPatch()
+    mp.setenv("MANNAVISA_FAULT", "raise@0@3")
+    with pytest.raises(RuntimeError, match="injected fault at frame 3"):
+        cli.main(args[:1] + ["--out", str(stopped)] + args[1:])
+    mp.undo()
+    capsys.readouterr()
+    rc, out, err = _main(["run", "--resume", stopped, "--embedded"], capsys)
+    assert rc == 0, err
+    same_run(full, stopped)
+    st = json.loads((stopped / "stats.json").read_text())
+    assert len(st["visa"]) == 4 and st["architecture"]["polygons"] > 0
+
+
 def test_restore_replays_the_scenes_rm_plans_and_memo():
     """The scene's cross-frame RM state (slot planners, which maps each
     channel had in the last frames, the map memo) after a restore is the
