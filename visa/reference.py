@@ -38,7 +38,7 @@ from .framebuffer import BANKS, FrameBuffer, bank_of
 from .hls import table_row
 from .normal_shader import atan_table, normal_initializer, path16, rm_address
 from .screendoor import level, screened
-from .scanline import pixel_coordinate_calculator, scanline_initializer
+from .scanline import check_region, pixel_coordinate_calculator, scanline_initializer
 from .shading import EXTENDED_MODES, MODE_FAST_PHONG, MODE_GOURAUD, MODE_PHONG, MODE_POLAR, MODE_RM
 from .zfilter import ZFilter
 
@@ -222,6 +222,7 @@ class ReferenceVisa:
             self.lcols = [list(map(float, r)) for r in lighting.colors]
             self.mat = [float(m) for m in lighting.material]
         self._rows: dict[tuple[int, int], np.ndarray] = {}
+        self.region = (0, 0, self.width, self.height)    # the scissor (set_region)
         self.t = 0
         self.stall_ps = 0
         self.rm_entries_loaded = 0
@@ -229,6 +230,10 @@ class ReferenceVisa:
         self.frame = 0
 
     # -- host interface -------------------------------------------------
+    def set_region(self, x0: int, y0: int, x1: int, y1: int):
+        """Draw only [x0, x1) x [y0, y1) (VisaRenderer.set_region)."""
+        self.region = check_region(self.width, self.height, x0, y0, x1, y1)
+
     def load_rm(self, slot: int, maps: np.ndarray):
         self.rms[slot:slot + maps.shape[0]] = maps
         self.rm_entries_loaded += int(maps.size)
@@ -320,9 +325,10 @@ class ReferenceVisa:
         # The XYZ pipeline (SI -> FIFO -> PCC) and the RGB pipeline (normal
         # initializer -> shader) run side by side on the same spans.
         H = self.height
-        pcc = pixel_coordinate_calculator(p, W, height=H)
+        pcc = pixel_coordinate_calculator(p, W, height=H, region=self.region)
         door = level(p["transp"])    # screen-door mask (visa.screendoor)
-        for row, a, b, n_start in normal_initializer(p, scanline_initializer(p, W, H)):
+        spans = scanline_initializer(p, W, H, self.region)
+        for row, a, b, n_start in normal_initializer(p, spans):
             self.si_t += self.t_si
             self.counts["scanlines"] += 1
             if a < b:

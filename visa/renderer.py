@@ -15,6 +15,7 @@ from .fast.normal_shader import atan_runs
 from .framebuffer import BANKS, SEQUENCES, FrameBuffer
 from .hls import HLSTable
 from .normal_shader import atan_table, zn_rim_factor
+from .scanline import check_region
 from .shading import EXTENDED_MODES, MODE_FAST_PHONG, MODE_PHONG
 from .state import as_int, copy_into
 from .zfilter import ZFilter
@@ -37,6 +38,7 @@ class VisaRenderer:
     def __init__(self, cfg: dict, lighting=None, shade: bool = True):
         d, v = cfg["display"], cfg["visa"]
         self.width, self.height = int(d["width"]), int(d["height"])
+        self._region = (0, 0, self.width, self.height)
         bg = np.rint(np.asarray(d["background"], np.float64) * 255).astype(np.uint8)
         self.fb = FrameBuffer(self.width, self.height, bg)
         self.zf = ZFilter(self.width, self.height, int(v["fcm_bits"]))
@@ -83,6 +85,20 @@ class VisaRenderer:
         self.rm_entries_loaded = 0
 
     # -- host interface -------------------------------------------------
+    @property
+    def region(self) -> tuple[int, int, int, int]:
+        """(x0, y0, x1, y1): the pixels [x0, x1) x [y0, y1) this VISA draws
+        and times; the full display unless set_region gave a tile."""
+        return self._region
+
+    def set_region(self, x0: int, y0: int, x1: int, y1: int):
+        """Scissor to one tile of a sort-first split: the VISA still takes
+        every parameter set it is sent (each scanline's SI steps), draws
+        and times only the region's pixels.  Frame-buffer addresses stay
+        full-display.  ValueError unless non-empty and within the display.
+        Configuration, not saved by snapshot()."""
+        self._region = check_region(self.width, self.height, x0, y0, x1, y1)
+
     def set_lighting(self, lighting):
         """Only the float64 reference shader reads the lights directly."""
         self.lights = np.ascontiguousarray(lighting.dirs)
@@ -177,7 +193,7 @@ class VisaRenderer:
             ctrl, f["y0"], f["n1"], f["n2"], f["xref"], f["xl"], f["xr"], f["xm"],
             f["dxlu"], f["dxru"], f["dxll"], f["dxrl"], f["z"], f["dzdx"], f["dzdy"],
             np.ascontiguousarray(f["n"]), np.ascontiguousarray(f["dndx"]), np.ascontiguousarray(f["dndy"]),
-            colour, self.width, self.height, self.zf.zmem, self.zf.fcm, self.zf.fc, self.fb.color,
+            colour, self.width, *self._region, self.zf.zmem, self.zf.fcm, self.zf.fc, self.fb.color,
             self.rms, self.atan_tab, self.rm_size, self.atan_bits, self.hls.array,
             np.ascontiguousarray(side, np.float64), lights, lcols, mat,
             self.local_viewer, hues, sats, coef, vdir, spec,
@@ -273,7 +289,9 @@ class VisaRenderer:
         memory, FCM, FC), the eight RM memories (the next frame's maps
         already loaded into the other bank), bank timers, the SI's FIFO
         ring and clock, counters, clock.
-        Tables built from the config (atan, HLS) are not saved."""
+        Tables built from the config (atan, HLS) are not saved, nor the
+        region: configuration the caller sets at construction, before any
+        restore (set_region)."""
         return {"zfilter": self.zf.snapshot(), "framebuffer": self.fb.snapshot(),
                 "rms": self.rms, "rm_touch": self.rm_touch, "bank_ring": self.bank_ring,
                 "bank_head": self.bank_head, "bank_last": self.bank_last, "counters": self.counters,

@@ -11,6 +11,7 @@ The PCC steps z += dz/dx along the span (y constant, x += 1).
 """
 from __future__ import annotations
 
+import operator
 from collections import deque
 
 from . import fixedpoint as fx
@@ -25,10 +26,25 @@ def span_pixels(x_left: int, x_right: int, width: int) -> tuple[int, int]:
     return max(a, 0), min(b, width)
 
 
-def scanline_initializer(p: dict, width: int, height: int | None = None):
+def check_region(width: int, height: int, x0, y0, x1, y1) -> tuple[int, int, int, int]:
+    """A renderer's screen region (scissor) [x0, x1) x [y0, y1) in pixels,
+    as ints; ValueError unless non-empty and within the display."""
+    try:
+        r = tuple(operator.index(v) for v in (x0, y0, x1, y1))
+    except TypeError:
+        r = None
+    if r is None or not (0 <= r[0] < r[2] <= width and 0 <= r[1] < r[3] <= height):
+        raise ValueError(f"region x0={x0}, y0={y0}, x1={x1}, y1={y1}: not a non-empty "
+                         f"[x0, x1) x [y0, y1) within the {width}x{height} display")
+    return r
+
+
+def scanline_initializer(p: dict, width: int, height: int | None = None, region=None):
     """Yield (row, x_a, x_b, dx0) per scanline of one parameter set (scalar
     ints); dx0 = x_a - x_ref feeds step 3 of the normal vector initializer.
-    With `height`, a row off the display has an empty span (x_a = x_b)."""
+    With `height`, a row off the display has an empty span (x_a = x_b).
+    region (x0, y0, x1, y1), within the display: the span is scissored to
+    [x0, x1), rows outside [y0, y1) empty (a sort-first tile)."""
     ctrl = p["ctrl"]
     long_left = bool(ctrl & paramset.LONG_LEFT_BIT)
     xl, xr = p["xl"], p["xr"]
@@ -42,6 +58,10 @@ def scanline_initializer(p: dict, width: int, height: int | None = None):
                 xl, dxl = p["xm"], p["dxll"]
         for _ in range(p["n1"] if part == 0 else p["n2"]):
             a, b = span_pixels(xl, xr, width)
+            if region is not None:
+                a, b = max(a, region[0]), min(b, region[2])
+                if not region[1] <= row < region[3]:
+                    b = a
             if height is not None and not 0 <= row < height:
                 b = a
             yield row, a, b, a - p["xref"]
@@ -57,11 +77,11 @@ def z_round(zacc: int) -> int:
 
 
 def pixel_coordinate_calculator(p: dict, width: int, fifo_depth: int = 16,
-                                height: int | None = None):
+                                height: int | None = None, region=None):
     """Yield (x, y, z24) for every pixel of one parameter set, through a
     bounded FIFO between the SI and the PCC (order is preserved)."""
     fifo: deque = deque()
-    si = scanline_initializer(p, width, height)
+    si = scanline_initializer(p, width, height, region)
     zm = p["z"]
     done = False
     while not done or fifo:

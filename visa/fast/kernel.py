@@ -74,13 +74,19 @@ def ctrl_bits(c):
 @njit(cache=True)
 def render_batch(ctrl, y0a, n1a, n2a, xrefa, xla, xra, xma, dxlua, dxrua, dxlla, dxrla,
                  za, dzdxa, dzdya, na, dndxa, dndya, colour,
-                 width, height, zmem, fcm, fc, color,
+                 width, x0, y0, x1, y1, zmem, fcm, fc, color,
                  rms, atan_tab, rm_size, atan_bits, hls,
                  side, lights, lcols, mat, local_viewer, hues, sats, coef, vdir, spec,
                  bank_plain, t_tri, t_scan, t_pix, t_fbw, t_bank, bank_ring, bank_head, bank_last,
                  t_now, counters, rm_touch, zn_k, gate, runs, centre_hi,
                  t_si, t_zc, si_ring, si_state, shade, transp):
     """Render parameter sets [0, len(ctrl)); returns the VISA time (ps).
+
+    width: the frame buffer's row pitch (full-display addresses: the bank
+    interleave is the region's own).  [x0, x1) x [y0, y1): the region drawn
+    (a sort-first tile, or the display), checked by the caller to lie in
+    the display; the SI steps every scanline, only the region's pixels
+    reach the PCC.
 
     Per mode: rms, atan_tab, rm_touch, zn_k, runs (reflectance map); side
     (phong: one (3, 9) record per parameter set); coef (fast Phong: (N, L,
@@ -173,7 +179,7 @@ def render_batch(ctrl, y0a, n1a, n2a, xrefa, xla, xra, xma, dxlua, dxrua, dxlla,
                 count = n2a[k]
                 xl, xr, dxl, dxr = lower_part_edges(long_left, xl, xr, dxl, dxr, xma[k], dxrla[k], dxlla[k])
             for _ in range(count):
-                a, b = span_ends(xl, xr, row, width, height)
+                a, b = span_ends(xl, xr, row, x0, y0, x1, y1)
                 si_t += t_si         # SI: Algorithm 1's four steps
                 c_scan += 1
                 if a < b:

@@ -14,16 +14,18 @@ Z_FAR = fx.Z_FAR
 
 
 @njit(cache=True, inline="always")
-def span_ends(xl, xr, row, width, height):
+def span_ends(xl, xr, row, x0, y0, x1, y1):
     """SI step 1: the span's pixels [a, b) by the top-left rule, scissored
-    to the display (rows off the display are empty)."""
+    to the renderer's region [x0, x1) x [y0, y1) (within the display; the
+    full display unless a tile of a sort-first split): rows outside it are
+    empty; a > b stays empty."""
     a = (xl - X_HALF + X_ONE - 1) >> X_FRAC
     b = (xr - X_HALF + X_ONE - 1) >> X_FRAC
-    if a < 0:
-        a = 0
-    if b > width:
-        b = width
-    if row < 0 or row >= height:
+    if a < x0:
+        a = x0
+    if b > x1:
+        b = x1
+    if row < y0 or row >= y1:
         b = a
     return a, b
 
