@@ -195,6 +195,7 @@ class Prov:
     hi: Any = None
     timing: bool = True
     shown: str | None = None     # the value as the table shows it, if not the number
+    applies: tuple = ()          # ((key, value), ...): a what-if's constant enters only then
 
 
 @dataclass(frozen=True)
@@ -259,12 +260,12 @@ CAMERA_KEY_SCHEMA: dict[str, Key] = {
 SHADINGS = shading.NAMES
 
 
-def _i860(work: str, lo: float, hi: float) -> "Prov":
+def _i860(work: str, lo: float, hi: float, applies: tuple = ()) -> "Prov":
     """An i860 cycle estimate (manna/costmodel.py) and its range."""
     return Prov("assumed", work + "; no cycle counts in the paper (estimated at about one flop "
                 "per cycle); lo x0.5: the i860's dual-operation mode (an add and a multiply per "
                 "cycle), hi x2: compiled code's loads, stores and pipeline stalls",
-                "cycles", "MANNA", lo=lo, hi=hi)
+                "cycles", "MANNA", lo=lo, hi=hi, applies=applies)
 
 SCHEMA: dict[str, Key] = {
     "scene.mesh": Key("str", "sphere", _mesh_check, "built-in mesh or .obj/.ply path (a relative path: next to the config file, then in the current directory)"),
@@ -394,7 +395,7 @@ SCHEMA: dict[str, Key] = {
                             prov=Prov("assumed", "a what-if: the processor sec. 7 asks for, built to "
                                       "feed VISA at the 2.4 M parameter sets/s the paper says it could "
                                       "take; lo half that, hi twice", "sets/s", "setup processor",
-                                      lo=1.2e6, hi=4.8e6)),
+                                      lo=1.2e6, hi=4.8e6, applies=(("system.setup", "dedicated"),))),
     "system.link_bandwidth": Key("float", 50e6, gt(0), "link bandwidth, bytes/s per direction",
                                  prov=Prov("paper", "sec. 2: 'The communication bandwidth per node amounts to "
                                            "2 x 50 Mbytes per second'; one link per node", "B/s", "network")),
@@ -448,15 +449,17 @@ SCHEMA: dict[str, Key] = {
     "manna.cycles_vertex_record": Key("float", 24.0, ge(0), "cycles per vertex: its record for the dedicated setup processor (system.setup = dedicated)",
                                       prov=_i860("x, y snapped to 1/256 px, z and three 16-bit normal "
                                                  "components: 6 float->fixed conversions with clamps "
-                                                 "4 each: 24, once per transformed vertex", 12.0, 48.0)),
+                                                 "4 each: 24, once per transformed vertex", 12.0, 48.0,
+                                                 (("system.setup", "dedicated"),))),
     "manna.cycles_triangle_record": Key("float", 20.0, ge(0), "cycles per triangle: its index record for the dedicated setup processor",
                                         prov=_i860("3 vertex look-ups in the batch's index table "
                                                    "(hash, compare, store) 5 each + control byte 5: 20",
-                                                   10.0, 40.0)),
+                                                   10.0, 40.0, (("system.setup", "dedicated"),))),
     "manna.cycles_sort": Key("float", 16.0, ge(0), "cycles per parameter set: the tiles decomposition's region test",
                              prov=_i860("the triangle's bounding box (4 compares, in setup's sort) "
                                         "against the tile grid: 2 divides by table + 8 compares and "
-                                        "the destination mask: 16", 8.0, 32.0)),
+                                        "the destination mask: 16", 8.0, 32.0,
+                                        (("system.decomposition", "tiles"),))),
     "manna.cycles_rm_entry": Key("float", 60.0, ge(0), "cycles per reflectance-map entry",
                                  prov=_i860("tan, normalise, table pow: 60 per entry", 30.0, 120.0)),
     "manna.cycles_rm_light": Key("float", 60.0, ge(0), "extra cycles per RM entry and light",
@@ -485,6 +488,19 @@ FIXED: dict[str, tuple[Any, Prov]] = {
                                     "maps", "shader", timing=False)),
     "network.crossbar_ports": (PAPER_PORTS, Prov("paper", "sec. 2: 'a byte-wide 16x16 crossbar switch'",
                                                  "ports", "network")),
+    "setup.vertex_record_bytes": (2 * fx.VREC_XY_BYTES + fx.VREC_Z_BYTES + 3 * fx.VREC_VALUE_BYTES,
+                                  Prov("assumed", "system.setup = dedicated, a what-if the paper does not "
+                                       "specify: x, y snapped to 1/256 px in 18 bits (3 bytes each), z in "
+                                       "32, the normal in the shader's 16-bit paths (Figure 6); "
+                                       "reflectance-map shading's record (visa.setupproc: 12 for Gouraud "
+                                       "under white light, 14 polar angles); lo 12: 16-bit x, y with 4 "
+                                       "sub-pixel bits, hi 24: 32-bit x, y", "bytes", "setup processor",
+                                       lo=12, hi=24, shown="16 bytes (reflectance map)")),
+    "compositing.pixel_bytes": (fx.COMPOSE_PIXEL_BYTES,
+                                Prov("derived", "system.decomposition = depth: a written pixel's 24-bit "
+                                     "colour (3 x 8 bits, Figure 10) and its 24-bit z (sec. 5): 48 / 8 = 6 "
+                                     f"bytes, + a {fx.COMPOSE_RUN_BYTES}-byte header per run of a scanline",
+                                     "bytes", "compositing")),
     "manna.rm_word_bytes": (RM_WORD, Prov("derived", "Figure 6's 16-bit shader paths: an RM entry (the "
                                           "12-bit lightness, visa.fixedpoint) travels as one 16-bit word, "
                                           f"16 / 8 = 2 bytes, + a {RM_HEADER}-byte header per map", "bytes",
@@ -501,7 +517,8 @@ def model_constants() -> list[dict]:
     items += [(k, v, pv, False) for k, (v, pv) in FIXED.items()]
     for k, value, pv, is_key in items:
         row = {"key": k, "value": value, "shown": pv.shown, "unit": pv.unit, "provenance": pv.kind,
-               "source": pv.source, "group": pv.group, "config_key": is_key, "timing": pv.timing}
+               "source": pv.source, "group": pv.group, "config_key": is_key, "timing": pv.timing,
+               "applies": [list(a) for a in pv.applies]}
         if pv.kind == "assumed":
             row["lo"], row["hi"] = pv.lo, pv.hi
         out.append(row)

@@ -19,7 +19,7 @@ DOCS = Path(__file__).resolve().parents[1] / "docs"
 #: keys of the model's sections that are choices of the user, not constants
 CHOICES = {"visa.shading", "visa.local_viewer", "visa.rm_lazy", "visa.dirty_phong_pixels",
            "system.output", "system.channels", "system.manna_nodes", "system.topology",
-           "system.grow_clusters", "system.rm_every_frame"}
+           "system.grow_clusters", "system.rm_every_frame", "system.setup", "system.decomposition"}
 
 
 def test_every_model_key_has_a_provenance():

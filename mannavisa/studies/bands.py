@@ -65,10 +65,17 @@ def _parse_range(spec: str) -> tuple[str, float, float]:
         raise UserError(f"{where}: LO and HI must be numbers") from None
 
 
-def assumed(only=(), ranges=(), timing: bool = True) -> list[Constant]:
+def _get(cfg: dict, key: str):
+    sec, name = key.split(".")
+    return cfg[sec][name]
+
+
+def assumed(only=(), ranges=(), timing: bool = True, cfg: dict | None = None) -> list[Constant]:
     """The assumed constants (of the timing model, unless timing=False), in
     registry order; only: restrict to these keys; ranges: 'key=LO..HI'
-    texts replacing a constant's plausible range.  Bad input is a
+    texts replacing a constant's plausible range; cfg: leave out the
+    constants of a what-if architecture cfg does not use (Prov.applies)
+    unless named in only.  Bad input is a
     UserError naming it: an unknown or not-assumed constant, LO > HI, or a
     range the key's schema refuses."""
     rows = {r["key"]: r for r in model_constants()}
@@ -101,7 +108,9 @@ def assumed(only=(), ranges=(), timing: bool = True) -> list[Constant]:
         over[key] = (lo, hi)
     for key in only:
         known(key, f"--constant {key}")
-    keys = [k for k in table if not only or k in only]
+    def used(r) -> bool:
+        return cfg is None or all(_get(cfg, k) == v for k, v in r.get("applies", ()))
+    keys = [k for k in table if ((k in only) if only else used(table[k]))]
     out = []
     for k in keys:
         r = table[k]

@@ -9,7 +9,8 @@ import json
 
 from ..config import model_constants
 
-GROUPS = ("rendering processor", "shader", "Z-filter", "frame buffer", "MANNA", "network")
+GROUPS = ("rendering processor", "shader", "Z-filter", "frame buffer", "MANNA", "network",
+          "setup processor", "compositing")
 
 
 def fmt(value, unit: str) -> str:

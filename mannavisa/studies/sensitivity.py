@@ -172,7 +172,8 @@ def sensitivity_study(config, out, overrides=(), samples: int = 32, seed: int = 
                       jobs: int = 2, only=(), ranges=(), progress: bool = False, chart: bool = True) -> dict:
     """Run every point, write results.csv, the tornado charts and
     summary.json into `out`; returns the summary."""
-    consts = bands.assumed(only, ranges)
+    base = load_config(config, list(overrides))
+    consts = bands.assumed(only, ranges, cfg=base)
     if samples < 0:
         raise UserError(f"--samples: must be >= 0, got {samples}")
     if frames < 1:
@@ -181,7 +182,6 @@ def sensitivity_study(config, out, overrides=(), samples: int = 32, seed: int = 
         raise UserError(f"--jobs: must be at least 1, got {jobs}")
     if not consts:
         raise UserError("no assumed constant to sweep")
-    base = load_config(config, list(overrides))
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     config = None if config is None else str(config)
