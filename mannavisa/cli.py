@@ -24,7 +24,7 @@ from .stats import RENDER, RUN, complete, render_stats, summary
 from .studies.accuracy import run_study
 from .studies import bands
 from .studies import constants as consts
-from .studies.bandwidth import bandwidth_study, check_points, knee, parse_sweep, sweep_points
+from .studies.bandwidth import base_config, bandwidth_study, check_points, knee, parse_sweep, sweep_points
 from .studies.bandwidth import summary as sweep_summary
 from .studies.paper import format_table, paper_rows
 from .studies.sensitivity import format_summary, sensitivity_study
@@ -444,7 +444,7 @@ def cmd_study_bandwidth(args) -> int:
     """mannavisa study bandwidth CONFIG --out DIR --sweep key=v1,v2,..."""
     keys = [parse_sweep(s)[0] for s in args.sweep]     # fail fast on a bad key
     parsed = [parse_sweep(s) for s in args.sweep]
-    load_config(args.config, args.overrides)            # ... or a bad base config
+    base_config(args.config, args.overrides, sweep_points(parsed))    # ... or a bad base config
     check_points(args.config, args.overrides, sweep_points(parsed))   # ... or a bad value
     out = prepare_out(args.out, args.force)
     rows = bandwidth_study(args.config, out, args.sweep, args.overrides, frames=args.frames,

@@ -106,10 +106,13 @@ def run_point(config: str | None, overrides: list[str], point: list[tuple[str, s
         nch = int(cfg["system"]["channels"])
         row["parameter_set_bytes"] = rs
         row["channels"] = nch
-        row["link_bound_polygons_per_s"] = nch * float(cfg["system"]["link_bandwidth"]) / rs
         t0 = time.perf_counter()
         stats, _ = run(cfg, InprocTransport(), frames)
         u = stats["utilization"]
+        arch = stats["architecture"]
+        lbpt = arch["link_bytes_per_triangle"] or float(rs)
+        ov = arch["overlap"] or 1.0
+        row["link_bound_polygons_per_s"] = nch * float(cfg["system"]["link_bandwidth"]) / (lbpt * ov)
         vt = float(sum(stats["virtual_time_s"]))
         _, px = _channels_stats(stats)
         row.update({
@@ -118,6 +121,10 @@ def run_point(config: str | None, overrides: list[str], point: list[tuple[str, s
             "utilization_link": float(u["link"]),
             "utilization_visa": float(u["visa"]),
             "utilization_manna": float(u["manna"]),
+            "utilization_setup": "" if u["setup"] is None else float(u["setup"]),
+            "utilization_compositing": "" if u["compositing"] is None else float(u["compositing"]),
+            "link_bytes_per_triangle": float(lbpt),
+            "overlap": float(ov),
             # image-bus occupancy of the busiest channel: one write per t_fb_write
             "utilization_frame_buffer": (px * float(cfg["visa"]["t_fb_write"]) / vt) if vt > 0 else 0.0,
             "fb_stall": max((v["fb_stall"] for v in stats["visa"]), default=0.0),
@@ -140,15 +147,24 @@ def run_point(config: str | None, overrides: list[str], point: list[tuple[str, s
 
 #: results.csv after the swept keys: column -> meaning (docs/outputs.md)
 RESULT_DOC = {
-    "polygons_per_s": "parameter sets into the VISAs per second of virtual time, all channels together",
-    "bottleneck": "the busiest resource: link, manna, visa, frame-buffer, or none (no work)",
+    "polygons_per_s": "polygons (parameter sets, each view's once) per second of virtual time, all "
+                      "channels together",
+    "bottleneck": "the busiest resource: link, manna, setup, compositing, visa, frame-buffer, or none "
+                  "(no work)",
     "utilization_link": "busy fraction of the busiest link",
     "utilization_visa": "busy fraction of the busiest VISA",
     "utilization_manna": "busy fraction of the busiest MANNA node",
+    "utilization_setup": "busy fraction of the busiest dedicated setup processor (empty: system.setup = manna)",
+    "utilization_compositing": "busy fraction of the busiest depth-compositing link (empty: no depth "
+                               "decomposition)",
     "utilization_frame_buffer": "image-bus occupancy of the busiest channel (one write per visa.t_fb_write)",
     "fb_stall": "largest fraction of the run a VISA waited for a frame-buffer bank",
     "parameter_set_bytes": "bytes of the layout's parameter set",
-    "link_bound_polygons_per_s": "channels x link bandwidth / parameter-set bytes: what the links can carry",
+    "link_bytes_per_triangle": "bytes on the links per parameter set sent (dedicated setup: vertex and "
+                               "triangle records)",
+    "overlap": "parameter sets into the VISAs / polygons (tiles: > 1)",
+    "link_bound_polygons_per_s": "channels x link bandwidth / (link bytes per triangle x overlap): the "
+                                 "polygons/s the VISAs' input links can carry",
     "parameter_sets": "parameter sets rendered, all frames and channels",
     "virtual_time_s": "modeled time of all the frames, s",
     "frames_per_s": "frames per second of virtual time",
@@ -186,6 +202,21 @@ def sweep_points(sweeps: list[tuple[str, list[str]]]) -> list[list[tuple[str, st
     return [[(k1, a), (k2, b)] for b in v2 for a in v1]
 
 
+def base_config(config, overrides, points) -> dict:
+    """The study's base config: as given, or with the first point's values
+    when the base alone does not load but they make it (e.g. a sweep of
+    system.decomposition over a base with system.channels = 2); else the
+    base's own error."""
+    try:
+        return load_config(config, list(overrides))
+    except ConfigError:
+        try:
+            return load_config(config, list(overrides) + [f"{k}={v}" for k, v in points[0]])
+        except ConfigError:
+            pass
+        raise
+
+
 def bandwidth_study(config, out, sweeps: list[str], overrides=(), frames: int = 2, jobs: int = 2,
                     progress: bool = False, chart: bool = True) -> list[dict]:
     """Run every sweep point (a process pool of `jobs`), write results.csv
@@ -197,7 +228,7 @@ def bandwidth_study(config, out, sweeps: list[str], overrides=(), frames: int = 
         raise UserError(f"--frames: must be at least 1, got {frames}")
     if jobs < 1:
         raise UserError(f"--jobs: must be at least 1, got {jobs}")
-    base = load_config(config, list(overrides))      # the base must load
+    base = base_config(config, overrides, points)     # the base must load
     check_points(config, overrides, points)           # ... and every point
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
