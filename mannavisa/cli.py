@@ -190,6 +190,12 @@ def _write_outputs(out, stats: dict, cfg: dict) -> None:
 def cmd_render(args) -> int:
     notes: list = []
     cfg = _load(args, notes)
+    arch = [f"system.{k} = {cfg['system'][k]!r}" for k, plain in (("setup", "manna"),
+                                                                   ("decomposition", "channels"))
+            if cfg["system"][k] != plain]
+    if arch:
+        notes.append(f"{' and '.join(arch)} ignored: render times each view's VISA alone (no MANNA, "
+                     "network, setup processor or compositing); `mannavisa run` models them")
     out = prepare_out(args.out, args.force)
     _say("note", notes)
     trace = _trace_of(args)

@@ -129,8 +129,10 @@ def test_decomposed_view_equals_one_visa(name, dec, n):
         assert arch["overlap"] > 1.0 and b["parameter_sets"] > a["parameter_sets"]
     else:
         assert arch["overlap"] == 1.0 and b["parameter_sets"] == a["parameter_sets"]
-        assert len(arch["compositing_links"]) == n - len(arch["views"])
-        assert all(l["bytes"] > 0 for l in arch["compositing_links"])
+        # one compositing link into each view's first VISA, carrying the others' pixels
+        assert len(arch["compositing_links"]) == len(arch["views"])
+        assert all(l["bytes"] > 0 and l["name"].count("visa") == n // len(arch["views"])
+                   for l in arch["compositing_links"])
     for f in b["per_frame"]:
         assert sum(f["time_by_resource_s"].values()) == pytest.approx(f["virtual_time_s"], rel=1e-9, abs=1e-12)
 

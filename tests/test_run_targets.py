@@ -60,7 +60,7 @@ def _run(conf: str, *overrides: str, frames: int = 1) -> dict:
 
 def _summary(st: dict) -> str:
     top = sorted(st["links"], key=lambda l: -l["utilization"])[:3]
-    util = ", ".join("%s %.3f" % kv for kv in st["utilization"].items())
+    util = ", ".join("%s %.3f" % kv for kv in st["utilization"].items() if kv[1] is not None)
     busy = ", ".join("%s %.3f" % (l["name"], l["utilization"]) for l in top)
     return (f"{st['polygons_per_s'] / 1e3:.1f} K polygons/s, bottleneck {st['bottleneck']}, "
             f"utilisation {util}; busiest links {busy}")

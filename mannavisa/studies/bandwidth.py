@@ -154,11 +154,11 @@ RESULT_DOC = {
     "utilization_link": "busy fraction of the busiest link",
     "utilization_visa": "busy fraction of the busiest VISA",
     "utilization_manna": "busy fraction of the busiest MANNA node",
+    "utilization_frame_buffer": "image-bus occupancy of the busiest channel (one write per visa.t_fb_write)",
+    "fb_stall": "largest fraction of the run a VISA waited for a frame-buffer bank",
     "utilization_setup": "busy fraction of the busiest dedicated setup processor (empty: system.setup = manna)",
     "utilization_compositing": "busy fraction of the busiest depth-compositing link (empty: no depth "
                                "decomposition)",
-    "utilization_frame_buffer": "image-bus occupancy of the busiest channel (one write per visa.t_fb_write)",
-    "fb_stall": "largest fraction of the run a VISA waited for a frame-buffer bank",
     "parameter_set_bytes": "bytes of the layout's parameter set",
     "link_bytes_per_triangle": "bytes on the links per parameter set sent (dedicated setup: vertex and "
                                "triangle records)",

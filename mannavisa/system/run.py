@@ -775,7 +775,8 @@ class Run:
         (a z compare and write per pixel, t_pixel) keeps up with the link,
         so the view is done a pixel after the last byte arrives.  Returns
         {"end_ps", "links": {name: (bytes, busy ps)}, "sends": [(sender,
-        receiver, start ps, end ps, bytes, pixels)]}."""
+        receiver, start ps, end ps, bytes, pixels)]}; a link is named by
+        its senders and receiver, e.g. visa1,visa2,visa3->visa0."""
         out = {"end_ps": 0, "links": {}, "sends": []}
         if self.decomposition != "depth":
             return out
@@ -788,14 +789,17 @@ class Run:
             free = to_ps(chst[c0]["end_s"])
             order = sorted(senders, key=lambda c: (to_ps(chst[c]["end_s"]), c))
             end = free
+            tot_b = busy = 0
             for c in order:
                 px, runs = depth[c]["pixels"], depth[c]["runs"]
                 nb = px * fx.COMPOSE_PIXEL_BYTES + runs * fx.COMPOSE_RUN_BYTES
                 start = max(to_ps(chst[c]["end_s"]), free)
                 free = start + (lat + int(round(nb / bw * 1e12)) if nb else 0)
-                out["links"][f"visa{c}->visa{c0}"] = (nb, free - start)
                 out["sends"].append((c, c0, start, free, nb, px))
+                tot_b, busy = tot_b + nb, busy + (free - start)
                 end = free + (t_pix if nb else 0)
+            if senders:      # the compositing VISA's one input link carries them all
+                out["links"][f"{','.join(f'visa{c}' for c in senders)}->visa{c0}"] = (tot_b, busy)
             out["end_ps"] = max(out["end_ps"], end if senders else 0)
         return out
 
