@@ -19,6 +19,12 @@ move them; docs/models.md gives the derivation.
   RM entry   tan, normalise, per light N.L, R.V and a pow by table
              -> 60 + 60 per light
 
+What-if architectures (docs/architectures.md):
+  dedicated setup (system.setup): no setup on MANNA; per vertex its record
+             for the setup processor, 6 conversions -> 24; per triangle
+             its index record -> 20
+  tiles (system.decomposition): per parameter set, the region test -> 16
+
 The two CPUs share the node's triangles (perfect split; the 4-way
 interleaved 400 MB/s DRAM is not the limit at these rates).
 """
