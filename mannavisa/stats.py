@@ -35,7 +35,9 @@ TOP_KEYS: dict[str, tuple[str, str]] = {
     "warnings": ("array of strings", "frames that drew nothing or only a few pixels, and why "
                                      "(also printed on stderr)"),
     "frames": ("integer", "frames rendered"),
-    "channels": ("array of strings", "the VISA channels: `mono`; `left`, `right`; `ch0`..`ch3`"),
+    "channels": ("array of strings", "the VISA channels: `mono`; `left`, `right`; `ch0`..`ch3`; with "
+                                     "system.decomposition tiles or depth, each view's VISAs `mono.0`.. "
+                                     "(`left.0`, `left.1`, `right.0`, `right.1`)"),
     "mesh": ("table", "`name`, `triangles`, `vertices` of the scene's mesh"),
     "virtual_time_s": ("array of floats", "modeled time of each frame, s (render: the slowest channel's "
                                           "VISA time; run: the latest of MANNA, network and VISA)"),

@@ -256,3 +256,13 @@ def test_trace_shows_setup_processors_and_compositing():
     assert all(float(e["ts"]) + float(e["dur"]) <= end + 1e-6 for e in setup + comp)
     # the compositing ends the frame, a pixel after its last byte
     assert float(comp[0]["ts"]) + float(comp[0]["dur"]) + cfg["visa"]["t_pixel"] * 1e6 == pytest.approx(end)
+
+
+def test_report_names_the_key_that_moves_a_setup_or_compositing_bottleneck():
+    from mannavisa.report import bottleneck_sentence
+    b, r = go("mono", "system.setup=dedicated", "setup.sets_per_s=2e5", "system.manna_nodes=16")
+    assert "setup.sets_per_s" in bottleneck_sentence(b, r.cfg)
+    c, r = go("mono", "system.decomposition=depth", "system.channels=4", "scene.polygon_pixels=200")
+    assert c["bottleneck"] == "compositing"
+    assert "system.link_bandwidth" in bottleneck_sentence(c, r.cfg) and "visa1,visa2,visa3->visa0" in \
+        bottleneck_sentence(c, r.cfg)
