@@ -147,8 +147,9 @@ class MannaNode:
             share if share is not None else node_share(mesh, faces, scene))
         self.cost = MannaCost(cfg)
         self.dedicated = cfg["system"]["setup"] == "dedicated"
-        # node-local vertex ids of each face (vertex records: shared in a batch)
-        # and the part (object) of each face, in the node's face order
+        # node-local vertex ids of each face (dedicated setup: a vertex record
+        # is sent once per frame) and the part (object) of each face, in the
+        # node's face order
         off = np.cumsum([0] + [pm.n_vertices for _, pm in self.parts])
         self.face_verts = (np.concatenate([pm.faces.astype(np.int64) + o for (_, pm), o
                                            in zip(self.parts, off)])

@@ -81,6 +81,19 @@ def test_dedicated_setup_gives_the_same_images(name):
     assert b["architecture"]["link_bytes_per_triangle"] < 0.5 * a["architecture"]["link_bytes_per_triangle"]
 
 
+@pytest.mark.parametrize("shading", ["phong", "gouraud", "dirty-phong", "fast-phong", "polar-angle"])
+def test_every_shading_method_survives_the_architectures(shading):
+    """Other methods' parameter sets (Phong's side data, the extension
+    records of fast Phong and polar angles, dirty Phong's subdivided
+    faces) go through the dedicated setup and the tiles unchanged."""
+    sets = (f"visa.shading={shading}", "scene.lights=[{direction=[1,1,1],color=[1,0.6,0.3]}]")
+    a, ra = go("mono", *sets)
+    b, rb = go("mono", *sets, "system.setup=dedicated", "system.decomposition=tiles", "system.channels=4")
+    assert np.array_equal(ra.images["mono"], rb.images["mono"])
+    assert b["architecture"]["polygons"] == a["parameter_sets"]
+    assert b["architecture"]["link_bytes_per_triangle"] < a["parameter_set_bytes"]
+
+
 def test_dedicated_lifts_the_link_bound_sphere():
     """The paper's case: the 15-pixel sphere on its 1280x1024 display at
     50 MB/s, with enough MANNA nodes (24)."""
