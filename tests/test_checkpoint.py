@@ -277,48 +277,43 @@ def test_resume_np3_then_embedded_after_launcher_sigterm(runs, tmp_path):
     same_run(runs["full"], d)
 
 
+def resumed_at_3_equals_uninterrupted(name, sets, tmp_path, capsys) -> dict:
+    """Run `name` 5 frames (checkpoints every 2) uninterrupted, and again
+    stopped at frame 3 and resumed: the two directories must agree.
+    Returns the resumed run's stats.json."""
+    args = ["run", U.config(name), "--frames", "5", "--checkpoint-every", "2", *U.sets(*sets), "--embedded"]
+    full, stopped = tmp_path / "full", tmp_path / "stopped"
+    assert cli.main(args[:1] + ["--out", str(full)] + args[1:]) == 0
+    mp = pytest.MonkeyPatch()
+    mp.setenv("MANNAVISA_FAULT", "raise@0@3")
+    with pytest.raises(RuntimeError, match="injected fault at frame 3"):
+        cli.main(args[:1] + ["--out", str(stopped)] + args[1:])
+    mp.undo()
+    capsys.readouterr()
+    rc, out, err = _main(["run", "--resume", stopped, "--embedded"], capsys)
+    assert rc == 0, err
+    same_run(full, stopped)
+    return json.loads((stopped / "stats.json").read_text())
+
+
 @pytest.mark.parametrize("name", ["showroom", "nine-materials"])
 def test_resume_of_a_scene_of_objects_equals_uninterrupted(name, tmp_path, capsys):
     """Scenes of several objects (issue 13): the RM slot plans, reloads
     between material phases and the map memo span frames; a run resumed
     from its checkpoint at frame 2 ends as the uninterrupted one."""
     small = ("display.width=48", "display.height=32", "visa.rm_size=45")
-    args = ["run", U.config(name), "--frames", "5", "--checkpoint-every", "2", *U.sets(*small), "--embedded"]
-    full, stopped = tmp_path / "full", tmp_path / "stopped"
-    assert cli.main(args[:1] + ["--out", str(full)] + args[1:]) == 0
-    mp = pytest.MonkeyPatch()
-    mp.setenv("MANNAVISA_FAULT", "raise@0@3")
-    with pytest.raises(RuntimeError, match="injected fault at frame 3"):
-        cli.main(args[:1] + ["--out", str(stopped)] + args[1:])
-    mp.undo()
-    capsys.readouterr()
-    rc, out, err = _main(["run", "--resume", stopped, "--embedded"], capsys)
-    assert rc == 0, err
-    same_run(full, stopped)
-    st = json.loads((stopped / "stats.json").read_text())
+    st = resumed_at_3_equals_uninterrupted(name, small, tmp_path, capsys)
     assert sum(pf["channels"][c]["rm_loads"] for pf in st["per_frame"] for c in pf["channels"]) > 0
 
 
 @pytest.mark.parametrize("arch", [("system.setup=dedicated", "system.decomposition=tiles", "system.channels=4"),
                                   ("system.decomposition=depth", "system.channels=4")])
 def test_resume_of_a_decomposed_stereo_run_equals_uninterrupted(arch, tmp_path, capsys):
-    """Issue 12's options: the setup processors' and compositing links'
-    totals, the per-view counts and each share's VISA state come back; the
-    composed views and the anaglyph end as the uninterrupted run's."""
-    args = ["run", U.config("stereo"), "--frames", "5", "--checkpoint-every", "2",
-            *U.sets(*SCENE, *arch), "--embedded"]
-    full, stopped = tmp_path / "full", tmp_path / "stopped"
-    assert cli.main(args[:1] + ["--out", str(full)] + args[1:]) == 0
-    mp = pytest.MonkeyPatch()
-    mp.setenv("MANNAVISA_FAULT", "raise@0@3")
-    with pytest.raises(RuntimeError, match="injected fault at frame 3"):
-        cli.main(args[:1] + ["--out", str(stopped)] + args[1:])
-    mp.undo()
-    capsys.readouterr()
-    rc, out, err = _main(["run", "--resume", stopped, "--embedded"], capsys)
-    assert rc == 0, err
-    same_run(full, stopped)
-    st = json.loads((stopped / "stats.json").read_text())
+    """The architectures (docs/architectures.md): the setup processors'
+    and compositing links' totals, the per-view counts and each share's
+    VISA state come back; the composed views and the anaglyph end as the
+    uninterrupted run's."""
+    st = resumed_at_3_equals_uninterrupted("stereo", (*SCENE, *arch), tmp_path, capsys)
     assert len(st["visa"]) == 4 and st["architecture"]["polygons"] > 0
 
 
