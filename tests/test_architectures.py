@@ -150,6 +150,20 @@ def test_decomposed_view_equals_one_visa(name, dec, n):
         assert sum(f["time_by_resource_s"].values()) == pytest.approx(f["virtual_time_s"], rel=1e-9, abs=1e-12)
 
 
+@pytest.mark.parametrize("dec", ["tiles", "depth"])
+def test_scene_of_objects_composes_like_one_visa(dec):
+    """The showroom (issue 13): several objects and materials, RM reloads
+    between material phases, a screen-door object, stereo over 4 VISA."""
+    sets = ("display.width=160", "display.height=128")
+    cfg = load_config(U.config("showroom"), sets)
+    _, ra = run(cfg, InprocTransport(), frames=2)
+    cfg = load_config(U.config("showroom"), (*sets, f"system.decomposition={dec}", "system.channels=4"))
+    _, rb = run(cfg, InprocTransport(), frames=2)
+    assert set(ra.images) == set(rb.images) == {"left", "right"}
+    for k in ra.images:
+        assert np.array_equal(ra.images[k], rb.images[k]), k
+
+
 def test_tile_regions_cover_the_screen_once():
     cfg = load_config(U.config("mono"), [*SMALL, "system.decomposition=tiles", "system.channels=4"])
     units, names = build_units(cfg, ["mono"])
