@@ -688,6 +688,12 @@ def _check_decomposition(cfg: dict, explicit: set[str]):
         need = "2..4 VISA" if views == 1 else "4 VISA (two per eye)"
         return (keys, f"system.decomposition: {dec} with output '{out}' needs {need} in "
                       f"system.channels, got {n}")
+    cols, rows = TILE_GRID[n // views]
+    w, h = int(cfg["display"]["width"]), int(cfg["display"]["height"])
+    if dec == "tiles" and (w < cols or h < rows):
+        return (("system.decomposition", "display.width", "display.height"),
+                f"system.decomposition: tiles of {cols} x {rows} regions need a display of at least "
+                f"{cols} x {rows} pixels, got {w} x {h}")
     return None
 
 

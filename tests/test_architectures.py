@@ -248,6 +248,8 @@ def test_architectures_are_the_same_on_any_process_count(tmp_path, sets):
      ("system.decomposition", "system.channels", "stereo")),
     (("system.output='look-around'", "system.decomposition=depth", "system.channels=4"),
      ("system.decomposition", "look-around")),
+    (("system.decomposition=tiles", "system.channels=3", "display.width=2"),
+     ("system.decomposition", "display")),
     (("setup.sets_per_s=0",), ("setup.sets_per_s",)),
     (("setup.sets_per_s=-1e6",), ("setup.sets_per_s",)),
     (("system.setup='fpga'",), ("system.setup",)),
