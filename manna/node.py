@@ -321,12 +321,51 @@ class MannaNode:
         part = self.face_part[src]
         change = np.concatenate([[False], (part[1:] != part[:-1]) & (bid[1:] == bid[:-1])])
         runs = 1 + np.bincount(bid[change], minlength=nb)
-        layout = self.cfg["visa"]["paramset_layout"]
         vb = setupproc.vertex_bytes(self.cfg["visa"]["shading"],
                                     any(lt.coloured for lt in ch.lightings))
-        ext = rs - paramset.record_size(layout)
+        ext = rs - paramset.record_size(self.layout)
         table = len(np.unique(vid)) + int(fan.sum())        # vertex table entries this frame
         return setupproc.batch_bytes(nv + fan, cnt, runs, vb, ext, table)
+
+
+def reference_record_bytes(node: "MannaNode", view_out, src, cnt, rs: int, ch) -> np.ndarray:
+    """MannaNode._record_bytes batch by batch and triangle by triangle, as
+    the node would fill its batches (tests hold the array version against
+    it): a mesh vertex is new the first time a whole, unclipped face uses
+    it this frame; each face cut into k pieces sends k + 2 vertices with
+    every batch that carries pieces of it; a batch opens an object run,
+    and another wherever the object changes."""
+    n_faces = int(node.n_faces)
+    pieces = [0] * max(n_faces, 1)
+    for s_ in view_out.stats["pset_source"]:
+        pieces[int(s_)] += 1
+    fate = view_out.stats["fate"]
+    seen: set = set()
+    new_v, fans, runs = [], [], []
+    j = 0
+    for b in range(len(cnt)):
+        nv, cut, nrun, last = 0, {}, 0, None
+        for _ in range(int(cnt[b])):
+            face = int(src[j])
+            j += 1
+            if pieces[face] == 1 and int(fate[face]) != 3:
+                for v in node.face_verts[face]:
+                    if int(v) not in seen:
+                        seen.add(int(v))
+                        nv += 1
+            else:
+                cut[face] = cut.get(face, 0) + 1
+            part = int(node.face_part[face])
+            if part != last:
+                nrun, last = nrun + 1, part
+        new_v.append(nv)
+        fans.append(sum(k + 2 for k in cut.values()))
+        runs.append(max(nrun, 1))
+    vb = setupproc.vertex_bytes(node.cfg["visa"]["shading"], any(lt.coloured for lt in ch.lightings))
+    ext = rs - paramset.record_size(node.layout)
+    table = len(seen) + sum(fans)
+    return np.array([setupproc.batch_bytes([nv + fa], [int(c)], [ru], vb, ext, table)[0]
+                     for nv, fa, c, ru in zip(new_v, fans, cnt, runs)], np.int64)
 
 
 def _subset(out, sel: np.ndarray):

@@ -490,7 +490,7 @@ FIXED: dict[str, tuple[Any, Prov]] = {
                                                  "ports", "network")),
     "setup.vertex_record_bytes": (2 * fx.VREC_XY_BYTES + fx.VREC_Z_BYTES + 3 * fx.VREC_VALUE_BYTES,
                                   Prov("assumed", "system.setup = dedicated, a what-if the paper does not "
-                                       "specify: x, y snapped to 1/256 px in 18 bits (3 bytes each), z in "
+                                       "specify: x, y snapped to 1/256 px in 22 bits (3 bytes each, up to 8192 px), z in "
                                        "32, the normal in the shader's 16-bit paths (Figure 6); "
                                        "reflectance-map shading's record (visa.setupproc: 12 for Gouraud "
                                        "under white light, 14 polar angles); lo 12: 16-bit x, y with 4 "

@@ -53,12 +53,18 @@ def test_setup_schedule_is_a_fifo_server(batches, t_set):
 
 
 def test_record_sizes_follow_the_widths():
-    # x, y 3 bytes (18 bits: 10 integer + 8 sub-pixel), z 4, values 2 each
+    # x, y 3 bytes (22 bits: 0 .. 8192 px, 8 sub-pixel bits), z 4, values 2 each
     assert setupproc.vertex_bytes("reflectance-map", False) == 6 + 4 + 3 * 2
     assert setupproc.vertex_bytes("gouraud", False) == 6 + 4 + 2
     assert setupproc.vertex_bytes("gouraud", True) == 6 + 4 + 6
     assert setupproc.vertex_bytes("polar-angle", False) == 6 + 4 + 4
-    assert fx.VREC_XY_BYTES * 8 >= 10 + fx.SUBPIXEL_BITS
+    # the x, y fields hold a vertex on the right or bottom edge of the
+    # largest display the config takes, at sub-pixel resolution
+    big = 8192
+    load_config(U.config("mono"), [f"display.width={big}", f"display.height={big}"])
+    with pytest.raises(ConfigError):
+        load_config(U.config("mono"), [f"display.width={big + 1}"])
+    assert (big << fx.SUBPIXEL_BITS).bit_length() <= fx.VREC_XY_BITS <= 8 * fx.VREC_XY_BYTES
     assert setupproc.triangle_bytes(256) == 4 and setupproc.triangle_bytes(257) == 7
     assert setupproc.triangle_bytes(1 << 17) == 10
     b = setupproc.batch_bytes([10, 0], [20, 5], [1, 2], 16, 0, 1000)
@@ -120,6 +126,52 @@ def test_dedicated_bytes_count_shared_vertices():
     per = b["architecture"]["link_bytes_per_triangle"]
     vb = setupproc.vertex_bytes("reflectance-map", False)
     assert per < 2.5 * vb + setupproc.triangle_bytes(1 << 16)
+
+
+@pytest.mark.parametrize("sets", [
+    (),                                                       # the sphere, whole faces
+    ("camera.fit='off'", "camera.eye=[0.3,0.2,1.6]"),         # close: faces cut by the clipper
+    ("visa.shading=dirty-phong",),                            # faces subdivided into pieces
+    ("visa.shading=polar-angle", "system.decomposition=tiles", "system.channels=4"),
+])
+def test_record_bytes_match_the_scalar_reference(monkeypatch, sets):
+    """The link bytes of every dedicated stream, as the array code counts
+    them, equal the batch-by-batch count (manna.node.reference_record_bytes)."""
+    from manna import node as mn
+    seen = []
+    fast = mn.MannaNode._record_bytes
+
+    def spy(self, view_out, src, cnt, rs, ch):
+        got = fast(self, view_out, src, cnt, rs, ch)
+        seen.append((got, mn.reference_record_bytes(self, view_out, src, cnt, rs, ch),
+                     view_out.stats["fate"][src]))
+        return got
+    monkeypatch.setattr(mn.MannaNode, "_record_bytes", spy)
+    go("mono", "system.setup=dedicated", *sets, shade=False)
+    assert seen
+    for got, want, _ in seen:
+        assert got.tolist() == want.tolist()
+    if "camera.eye=[0.3,0.2,1.6]" in sets:      # the case meant to clip does
+        assert any((fate == 3).any() for _, _, fate in seen)
+
+
+def test_record_bytes_of_a_scene_of_objects(monkeypatch):
+    """Several objects: object runs open where a batch changes object."""
+    from manna import node as mn
+    seen = []
+    fast = mn.MannaNode._record_bytes
+
+    def spy(self, *a):
+        got = fast(self, *a)
+        seen.append((got, mn.reference_record_bytes(self, *a), len(self.parts)))
+        return got
+    monkeypatch.setattr(mn.MannaNode, "_record_bytes", spy)
+    cfg = load_config(U.config("showroom"), ("display.width=160", "display.height=128",
+                                             "system.setup=dedicated"))
+    run(cfg, InprocTransport(), frames=1, shade=False)
+    assert seen and any(parts > 1 for _, _, parts in seen)
+    for got, want, _ in seen:
+        assert got.tolist() == want.tolist()
 
 
 # -- tiles and depth: the composed image equals one VISA's -------------------------
@@ -199,10 +251,16 @@ def test_depth_tie_rule_lower_visa_wins():
 def test_depth_compositing_traffic_counts_written_pixels():
     b, r = go("mono", "system.decomposition=depth", "system.channels=2")
     link = b["architecture"]["compositing_links"][0]
-    px = b["per_frame"][0]["channels"]["mono.1"]["pixels_written"]
+    # the sender's written pixels (FCM = FC) and their runs, scanline by scanline
+    m = r.visas[1].written.reshape(160, 192)
+    px = runs = 0
+    for row in m.tolist():
+        for x, wrote in enumerate(row):
+            px += wrote
+            runs += wrote and (x == 0 or not row[x - 1])
+    assert px == b["per_frame"][0]["channels"]["mono.1"]["pixels_written"] > 0
     # each written pixel once: colour and z, plus a header per run
-    assert link["bytes"] >= px * fx.COMPOSE_PIXEL_BYTES
-    assert link["bytes"] <= px * (fx.COMPOSE_PIXEL_BYTES + fx.COMPOSE_RUN_BYTES)
+    assert link["bytes"] == px * fx.COMPOSE_PIXEL_BYTES + runs * fx.COMPOSE_RUN_BYTES
     assert b["utilization"]["compositing"] > 0
 
 

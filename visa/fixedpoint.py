@@ -87,8 +87,10 @@ SPEC_BITS = 12
 POLAR_PATH_FRAC_BITS = N_FRAC_BITS - N_PATH_SHIFT
 
 # --- dedicated setup processor's input (system.setup = dedicated) ---------------
-#: Vertex record: x, y snapped to 1/2^SUBPIXEL_BITS px (10 integer bits
-#: cover 1024 px): 18 bits, sent in 3 bytes each; z u24.8 in 32 bits; the
+#: Vertex record: x, y snapped to 1/2^SUBPIXEL_BITS px, with 14 integer
+#: bits for 0 .. 8192 px, the largest display the config takes (a clipped
+#: vertex may lie on the right edge, x = width): 22 bits, sent in 3 bytes
+#: each (VREC_XY_BITS; the paper's 1280 px need 11 + 8); z u24.8 in 32 bits; the
 #: shading values in the normal shader's 16-bit path width (N_PATH_BITS):
 #: 3 normal components, 2 polar angles, or 1 (white) / 3 (coloured)
 #: Gouraud lightnesses.  Triangle record: 3 indices into the node's vertex
@@ -96,7 +98,8 @@ POLAR_PATH_FRAC_BITS = N_FRAC_BITS - N_PATH_SHIFT
 #: table needs) and a control byte.  Each run of one object's triangles in a batch carries an
 #: attribute header (hue 16, saturation 8, transparency 8, ctrl 16, RM
 #: index and spare 16 bits: 8 bytes); a batch header holds the counts (4).
-VREC_XY_BYTES = 3
+VREC_XY_BITS = 14 + SUBPIXEL_BITS
+VREC_XY_BYTES = -(-VREC_XY_BITS // 8)
 VREC_Z_BYTES = 4
 VREC_VALUE_BYTES = N_PATH_BITS // 8
 TREC_CTRL_BYTES = 1

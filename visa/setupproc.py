@@ -60,22 +60,24 @@ def ps_per_set(sets_per_s: float) -> int:
 def schedule(arrival_ps: np.ndarray, counts: np.ndarray, t_set_ps: int):
     """Batches arriving at arrival_ps (in delivery order, non-decreasing)
     with counts[i] triangles: (start, end) ps of each batch's setup; end is
-    when its parameter sets enter the VISA's FIFO."""
-    n = len(arrival_ps)
-    start = np.zeros(n, np.int64)
-    end = np.zeros(n, np.int64)
-    free = 0
-    for i in range(n):               # a FIFO server: each batch after the last
-        s = max(int(arrival_ps[i]), free)
-        free = s + int(counts[i]) * t_set_ps
-        start[i], end[i] = s, free
-    return start, end
+    when its parameter sets enter the VISA's FIFO.  A FIFO server in closed
+    form: end_i = max over j <= i of arrival_j + t * (counts_j + ... +
+    counts_i), exact in int64 (reference_schedule: the same, batch by batch)."""
+    cnt = np.asarray(counts, np.int64)
+    c = np.cumsum(cnt) * np.int64(t_set_ps)
+    before = c - cnt * np.int64(t_set_ps)
+    end = np.maximum.accumulate(np.asarray(arrival_ps, np.int64) - before) + c if len(c) else c
+    return end - cnt * np.int64(t_set_ps), end
 
 
 def reference_schedule(arrival_ps, counts, t_set_ps):
-    """The same server as a closed form (tests): end_i = max over j <= i of
-    arrival_j + t * (counts_j + ... + counts_i)."""
-    c = np.cumsum(np.asarray(counts, np.int64)) * t_set_ps
-    before = np.concatenate([[0], c[:-1]])
-    end = np.maximum.accumulate(np.asarray(arrival_ps, np.int64) - before) + c
-    return end - np.asarray(counts, np.int64) * t_set_ps, end
+    """The server batch by batch, scalar (tests hold schedule against it):
+    each batch starts when it has arrived and the one before is set up."""
+    n = len(arrival_ps)
+    start, end = np.zeros(n, np.int64), np.zeros(n, np.int64)
+    free = 0
+    for i in range(n):
+        s = max(int(arrival_ps[i]), free)
+        free = s + int(counts[i]) * int(t_set_ps)
+        start[i], end[i] = s, free
+    return start, end

@@ -64,8 +64,9 @@ def _bad(sender: str, what: str):
     return WireError(f"frame from {sender}: {what}")
 
 
-def _check_descriptors(r, rows, ready, manna, n_nodes, n_chan):
-    """A rank's message table, checked before the network model uses it."""
+def _check_descriptors(r, rows, ready, manna, view_sets, n_nodes, n_chan, n_views):
+    """A rank's message table (and its nodes' finish times and parameter
+    sets per view), checked before the network model uses it."""
     who = f"rank {r}"
     if rows.dtype != np.int64 or rows.ndim != 2 or rows.shape[1] != 7:
         raise _bad(who, f"descriptor table of shape {rows.shape}, expected (N, 7)")
@@ -83,6 +84,11 @@ def _check_descriptors(r, rows, ready, manna, n_nodes, n_chan):
                and isinstance(m[1], (int, float)) and not isinstance(m[1], bool)
                and math.isfinite(m[1]) and m[1] >= 0 for m in manna):
         raise _bad(who, "bad MANNA node finish times")
+    if not (isinstance(view_sets, list) and all(
+            isinstance(x, list) and len(x) == 2 and type(x[0]) is int and 0 <= x[0] < n_nodes
+            and isinstance(x[1], list) and len(x[1]) == n_views
+            and all(type(n) is int and 0 <= n < (1 << 40) for n in x[1]) for x in view_sets)):
+        raise _bad(who, "bad parameter-set counts per view")
 
 
 def _check_schedule(sched, n_chan):
@@ -608,14 +614,9 @@ class Run:
         for r, data in enumerate(gathered):
             b = decode_envelope(data, "descriptors", f"rank {r}").body
             rw, rd = unpack_array(b["rows"], f"rank {r}"), unpack_array(b["ready"], f"rank {r}")
-            _check_descriptors(r, rw, rd, b["manna"], self.n_nodes, len(self.units))
-            vs = b.get("view_sets")
-            if not (isinstance(vs, list) and all(
-                    isinstance(x, list) and len(x) == 2 and isinstance(x[1], list)
-                    and len(x[1]) == len(self.chans)
-                    and all(type(n) is int and 0 <= n < (1 << 40) for n in x[1]) for x in vs)):
-                raise _bad(f"rank {r}", "bad parameter-set counts per view")
-            view_sets += sum(sum(x[1]) for x in vs)
+            _check_descriptors(r, rw, rd, b["manna"], b.get("view_sets"), self.n_nodes,
+                               len(self.units), len(self.chans))
+            view_sets += sum(sum(x[1]) for x in b["view_sets"])
             rows.append(rw)
             ready.append(rd)
             manna.extend(b["manna"])
