@@ -6,6 +6,8 @@ travel as msgpack bin (raw bytes), never as per-triangle objects.
 """
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from network.errors import WireError
@@ -15,7 +17,13 @@ from visa import extension, paramset
 from visa.errors import ParamsetError
 from visa.shading import EXTENDED_MODES, MODE_FAST_PHONG, MODE_PHONG
 
+from network.model.links import HORIZON_TICKS, TICK
+from visa.node import TIMELINE_COLUMNS, TL_DRAIN
+
 from ..errors import user_message
+from ..stats import CHANNEL_KEYS
+from .records import (MESSAGE_COLUMNS, DepthPart, LinkMessages, NodeFinish, PsetStream, Schedule,
+                      UnitResult, split_records as _split)
 
 _int = (int, None)
 _str = (str, None)
@@ -133,13 +141,6 @@ for _k, _s in {
         wire.register_kind(_k, _s)
 
 
-def _split(arr, layout):
-    rs = paramset.record_size(layout)
-    if arr.shape[1] == rs:
-        return arr, None
-    return np.ascontiguousarray(arr[:, :rs]), np.ascontiguousarray(arr[:, rs:])
-
-
 def encode_psets(frame, channel, node, seq, data: np.ndarray, layout: str, side=None,
               batches=None, phases=None) -> bytes:
     """One node's parameter sets for one channel and frame: the link
@@ -174,23 +175,6 @@ def decode_payload(data: bytes, sender: str, rm_size: int, layout: str):
         body = {"fields": body.fields(), "side": body.side, "n": body.n,
                 "batches": body.batches.tolist()}
     return kind, body
-
-
-class PsetStream:
-    """One decoded, fully validated ps_batch envelope: its records as they
-    travelled (base parameter sets and any extension records), unpacked
-    to fields only where they are rendered."""
-    __slots__ = ("n", "layout", "base", "ext", "side", "batches", "phases")
-
-    def __init__(self, n, layout, base, ext, side, batches, phases=None):
-        self.n, self.layout, self.base, self.ext = n, layout, base, ext
-        self.side, self.batches, self.phases = side, batches, phases
-
-    def fields(self) -> dict:
-        f = paramset.unpack_fast(self.base, self.layout, check=False)
-        if self.ext is not None:
-            f["ext"] = self.ext
-        return f
 
 
 def _check_records(base: np.ndarray, layout: str) -> np.ndarray:
@@ -236,3 +220,197 @@ def payload_of(env, sender: str, rm_size: int, layout: str):
         maps = np.frombuffer(b["data"], "<u2").reshape(b["n_maps"], rm_size, rm_size)
         return "rm", {"maps": maps}
     raise WireError(f"frame from {sender}: unexpected kind {env.kind!r}")
+
+
+# -- the run's control messages: encoders and checked decoders ---------------
+# Each decoder checks everything the model will read and returns the named
+# records of system/records.py, or raises a WireError naming the sender.
+def _bad(sender: str, what: str):
+    return WireError(f"frame from {sender}: {what}")
+
+
+def encode_descriptors(rank: int, msgs: "LinkMessages", finish: list) -> bytes:
+    """A rank's link messages of the frame (their table and ready times),
+    its MANNA nodes' finish times and parameter sets per view."""
+    return encode_envelope("descriptors", rank, {
+        "rows": wire.pack_array(msgs.table()), "ready": wire.pack_array(np.asarray(msgs.ready_s, np.float64)),
+        "manna": [[n.node, n.finish_s] for n in finish],
+        "view_sets": [[n.node, n.view_sets] for n in finish]})
+
+
+def decode_descriptors(data: bytes, r: int, n_nodes: int, n_units: int, n_views: int):
+    """-> (LinkMessages, [NodeFinish]) of rank r, checked before the
+    network model uses them."""
+    who = f"rank {r}"
+    b = decode_envelope(data, "descriptors", who).body
+    rows, ready = wire.unpack_array(b["rows"], who), wire.unpack_array(b["ready"], who)
+    manna, view_sets = b["manna"], b.get("view_sets")
+    if rows.dtype != np.int64 or rows.ndim != 2 or rows.shape[1] != len(MESSAGE_COLUMNS):
+        raise _bad(who, f"descriptor table of shape {rows.shape}, expected (N, 7)")
+    if ready.dtype != np.float64 or ready.shape != (len(rows),):
+        raise _bad(who, "descriptor ready times do not match the table")
+    if len(rows) and ((rows[:, 0] < 0).any() or (rows[:, 0] >= n_nodes).any() or (rows[:, 1] < 0).any()
+                      or (rows[:, 1] >= (1 << 24)).any() or (rows[:, 2] < 0).any()
+                      or (rows[:, 2] >= n_units).any() or (rows[:, 3:7] < 0).any()
+                      or (rows[:, [3, 6]] > wire.MAX_ENVELOPE_BYTES).any()
+                      or not np.isin(rows[:, 5], (0, 1)).all()
+                      or not (np.isfinite(ready).all() and (ready >= 0).all()
+                              and (ready < HORIZON_TICKS * TICK).all())):
+        raise _bad(who, "descriptor with a node, channel, size or time out of range")
+    if not all(isinstance(m, list) and len(m) == 2 and type(m[0]) is int and 0 <= m[0] < n_nodes
+               and isinstance(m[1], (int, float)) and not isinstance(m[1], bool)
+               and math.isfinite(m[1]) and m[1] >= 0 for m in manna):
+        raise _bad(who, "bad MANNA node finish times")
+    if not (isinstance(view_sets, list) and all(
+            isinstance(x, list) and len(x) == 2 and type(x[0]) is int and 0 <= x[0] < n_nodes
+            and isinstance(x[1], list) and len(x[1]) == n_views
+            and all(type(n) is int and 0 <= n < (1 << 40) for n in x[1]) for x in view_sets)):
+        raise _bad(who, "bad parameter-set counts per view")
+    sets = {x[0]: x[1] for x in view_sets}
+    finish = [NodeFinish(m[0], m[1], sets.get(m[0], [0] * n_views)) for m in manna]
+    return LinkMessages.from_table(rows, ready), finish
+
+
+def encode_schedule(s: "Schedule") -> bytes:
+    return encode_envelope("schedule", 0, {
+        "channels": [[wire.pack_array(ids), wire.pack_array(arr)] for ids, arr in s.arrivals],
+        "links": [[n, b, busy] for n, b, busy in s.links], "net_end": s.net_end})
+
+
+def decode_schedule(data: bytes, n_units: int) -> "Schedule":
+    who = "rank 0"
+    sched = decode_envelope(data, "schedule", who).body
+    ch, links = sched["channels"], sched["links"]
+    if not (isinstance(ch, list) and len(ch) == n_units and all(isinstance(c, list) and len(c) == 2 for c in ch)):
+        raise _bad(who, f"schedule for {len(ch) if isinstance(ch, list) else '?'} channels, expected {n_units}")
+    arrivals = []
+    for c in ch:
+        ids, arr = wire.unpack_array(c[0], who), wire.unpack_array(c[1], who)
+        if ids.dtype != np.int64 or arr.dtype != np.float64 or ids.shape != arr.shape or ids.ndim != 1:
+            raise _bad(who, "schedule ids and arrival times do not match")
+        if not (np.isfinite(arr).all() and (arr >= 0).all() and (arr < HORIZON_TICKS * TICK).all()):
+            raise _bad(who, "schedule arrival time out of range")
+        arrivals.append((ids, arr))
+    net_end = sched["net_end"]
+    if not (isinstance(net_end, (int, float)) and not isinstance(net_end, bool)
+            and math.isfinite(net_end) and net_end >= 0):
+        raise _bad(who, "bad network end time")
+    # a link is busy within the frame's network time (a frame's per-frame
+    # bottleneck reads these; rounding slack of the summed transfer times)
+    if not all(isinstance(l, list) and len(l) == 3 and type(l[0]) is str and type(l[1]) is int
+               and l[1] >= 0 and isinstance(l[2], (int, float)) and not isinstance(l[2], bool)
+               and math.isfinite(l[2]) and 0 <= l[2] <= net_end * (1 + 1e-9) + 1e-15 for l in links):
+        raise _bad(who, "bad link statistics in the schedule")
+    return Schedule(arrivals, [tuple(l) for l in links], net_end)
+
+
+#: a VISA's statistics of one frame: the stats.json channel keys the run
+#: writes (mannavisa/stats.py), times (``_s``) float seconds, counts ints
+_STAT_KEYS = {k for k, (by, _) in CHANNEL_KEYS.items() if by in ("both", "run")}
+STAT_TIMES = tuple(sorted(k for k in _STAT_KEYS if k.endswith("_s")))
+STAT_COUNTS = tuple(sorted(_STAT_KEYS - set(STAT_TIMES)))
+
+
+def encode_results(rank: int, results: list) -> bytes:
+    """A rank's VISAs' frame results ([UnitResult])."""
+    out = []
+    for u in results:
+        res = {"channel": u.unit, "stats": u.stats, "image": None, "planes": list(u.planes),
+               "timeline": wire.pack_array(u.timeline)}
+        if u.planes:
+            res["image"] = np.ascontiguousarray(u.image).tobytes()
+        if u.depth is not None:
+            d = u.depth
+            res["depth"] = {"pixels": d.pixels, "runs": d.runs, "z": None, "mask": None}
+            if d.z is not None:
+                res["depth"]["z"], res["depth"]["mask"] = wire.pack_array(d.z), wire.pack_array(d.written)
+        out.append(res)
+    return encode_envelope("result", rank, {"channels": out})
+
+
+def _check_timeline(who, tl, n_deliveries):
+    """A VISA's timeline of the frame: time-ordered intervals of known
+    kinds, each naming one of its deliveries (or none)."""
+    if tl.dtype != np.int64 or tl.ndim != 2 or tl.shape[1] != TIMELINE_COLUMNS:
+        raise _bad(who, f"VISA timeline of shape {tl.shape}, expected (N, {TIMELINE_COLUMNS})")
+    if len(tl) and ((tl[:, 0] < 0).any() or (tl[:, 0] > TL_DRAIN).any() or (tl[:, 1] < 0).any()
+                    or (tl[:, 2] < tl[:, 1]).any() or (tl[:, 2] >= HORIZON_TICKS).any()
+                    or (tl[1:, 1] < tl[:-1, 2]).any() or (tl[:, 3] < 0).any()
+                    or (tl[:, 4] < -1).any() or (tl[:, 4] >= n_deliveries).any()):
+        raise _bad(who, "VISA timeline with an interval out of order or out of range")
+
+
+def _check_depth(who, d, npix, shade) -> DepthPart:
+    if not (isinstance(d, dict) and type(d.get("pixels")) is int and type(d.get("runs")) is int
+            and 0 <= d["runs"] <= d["pixels"] <= npix):
+        raise _bad(who, "depth-compositing result without valid pixel counts")
+    out = DepthPart(d["pixels"], d["runs"])
+    if shade:
+        z, m = wire.unpack_array(d["z"], who), wire.unpack_array(d["mask"], who)
+        if z.dtype != np.uint32 or m.dtype != np.bool_ or z.shape != (npix,) or m.shape != (npix,):
+            raise _bad(who, "depth-compositing z or mask of the wrong type or size")
+        out.z, out.written = z, m
+    return out
+
+
+def decode_results(data: bytes, r: int, n_units: int, shape: tuple, n_deliveries: dict,
+                   depth_units: set, shade: bool) -> list:
+    """-> [UnitResult] of rank r, checked: statistics, image planes, the
+    timeline against the unit's n_deliveries, and each depth unit's part."""
+    who = f"rank {r}"
+    h, w = shape
+    npix = h * w
+    body = decode_envelope(data, "result", who).body
+    out = []
+    for c in body["channels"]:
+        if not (isinstance(c, dict) and {"channel", "stats", "image", "planes", "timeline"} <= set(c)
+                and type(c["channel"]) is int and 0 <= c["channel"] < n_units
+                and isinstance(c["stats"], dict) and isinstance(c["planes"], list)):
+            raise _bad(who, "malformed channel result")
+        st = c["stats"]
+        if set(st) != _STAT_KEYS:
+            odd = sorted(map(str, set(st) ^ _STAT_KEYS))
+            raise _bad(who, f"channel result with statistics {', '.join(odd)[:80]} "
+                            f"{'missing or unexpected' if len(odd) > 1 else ('unexpected' if odd[0] in st else 'missing')}")
+        for k in STAT_COUNTS:
+            v = st[k]
+            if not (type(v) is int and 0 <= v < (1 << 62)):
+                raise _bad(who, f"channel result without a valid {k}")
+        for k in STAT_TIMES:
+            v = st[k]
+            if not (type(v) is float and math.isfinite(v) and 0 <= v < HORIZON_TICKS * TICK):
+                raise _bad(who, f"channel result without a valid {k}")
+        if st["busy_s"] > st["end_s"]:
+            raise _bad(who, "channel result busy for longer than its frame")
+        pl = c["planes"]
+        if not all(type(x) is int and 0 <= x < 3 for x in pl) or len(set(pl)) != len(pl):
+            raise _bad(who, "bad image planes in a channel result")
+        img = c["image"]
+        if img is not None and not (isinstance(img, bytes) and len(img) == npix * len(pl)):
+            raise _bad(who, "channel image of the wrong size")
+        ci = c["channel"]
+        tl = wire.unpack_array(c["timeline"], who)
+        _check_timeline(who, tl, n_deliveries[ci])
+        u = UnitResult(ci, st, tl)
+        if img is not None:
+            u.planes, u.image = list(pl), np.frombuffer(img, np.uint8).reshape(h, w, len(pl))
+        if ci in depth_units:
+            u.depth = _check_depth(who, c.get("depth"), npix, shade)
+        out.append(u)
+    return out
+
+
+def decode_bundles(recv: list, rm_size: int, layout: str) -> list:
+    """Every ps_batch / rm_block this process received (one bundle from
+    each rank), validated -> payload_table items."""
+    items = []
+    for r, data in enumerate(recv):
+        b = decode_envelope(data, "bundle", f"rank {r}").body
+        for item in b["items"]:
+            env = decode_envelope(item, sender_name=f"rank {r}")
+            node = env.body["node"]
+            what, body = payload_of(env, f"manna node {node} (rank {r})", rm_size, layout)
+            if not 0 <= node < (1 << 38):
+                continue            # cannot be any scheduled message
+            items.append((node, env.body["seq"], body["maps"]) if what == "rm" else (node, body))
+    return items

@@ -212,23 +212,22 @@ def _format(ph, names, t0, t1, args, pid, tid) -> list[str]:
 
 class RunFrame:
     """What rank 0 knows of one frame once it is done, in one place: the
-    link messages (rows sorted by node and seq: node, seq, channel, bytes,
-    count, is_rm, wire bytes; their ready times), the MANNA nodes' compute
-    ends, the network model's result, and each VISA's timeline with the
-    message ids of its deliveries."""
+    link messages (system.records.LinkMessages, sorted by node and seq),
+    the MANNA nodes' compute ends, the network model's result, and each
+    VISA's timeline with the message ids of its deliveries."""
 
-    def __init__(self, rows, ready, manna, net, timelines, delivered, names, link_dlv=None,
+    def __init__(self, msgs, manna, net, timelines, delivered, names, link_dlv=None,
                  setup=None, compose=None):
-        """link_dlv: each row's delivery by the links (s; before a dedicated
-        setup processor); setup: {VISA: (rows, start ps, end ps)} of its
-        setup processor's batches; compose: the depth compositing's
-        (Run._composite_timing)."""
-        self.rows = rows
+        """link_dlv: each message's delivery by the links (s; before a
+        dedicated setup processor); setup: {VISA: (messages, start ps, end
+        ps)} of its setup processor's batches; compose: the depth
+        compositing's (system.units.compositing_timing)."""
+        self.msgs = msgs
         self.dlv_ps = (np.rint(np.asarray(link_dlv, np.float64) * PS_PER_S).astype(np.int64)
-                       if link_dlv is not None and len(link_dlv) == len(rows) else None)
+                       if link_dlv is not None and len(link_dlv) == len(msgs) else None)
         self.setup = setup or {}
         self.compose = compose or {"end_ps": 0, "links": {}, "sends": []}
-        self.ready_ps = np.rint(np.asarray(ready, np.float64) * PS_PER_S).astype(np.int64)
+        self.ready_ps = np.rint(np.asarray(msgs.ready_s, np.float64) * PS_PER_S).astype(np.int64)
         self.manna = {int(k): to_ps(fin) for k, fin in manna}
         self.net = net
         self.timelines = timelines            # channel -> (K, 5) int64
@@ -282,10 +281,10 @@ class RunFrame:
     # -- trace events ------------------------------------------------------
     def trace(self, tr: Trace, f: int, t0: int, links_seen: set, split: dict):
         """Add this frame, starting at t0 ps of the run, to the trace."""
-        rows = self.rows
+        m = self.msgs
         end = self.end
         tr.slice(FRAMES, "frames", f"frame {f}", t0, t0 + end,
-                 {"parameter_sets": int(rows[rows[:, 5] == 0, 4].sum()),
+                 {"parameter_sets": int(m.count[~m.is_rm].sum()),
                   **{f"{k}_us": v / PS_PER_US for k, v in split.items()}})
         self._trace_manna(tr, f, t0)
         self._trace_links(tr, t0, links_seen)
@@ -298,10 +297,10 @@ class RunFrame:
             sel, st, en = self.setup[c]
             if not len(sel):
                 continue
-            r = self.rows[sel]
+            m = self.msgs
             tr.track(SETUP, f"setup{c} ({self.names[c]})", key=(c,))
             tr.slices(SETUP, f"setup{c} ({self.names[c]})", "set-up", t0 + st, t0 + en,
-                      {"manna_node": r[:, 0], "message": r[:, 1], "parameter_sets": r[:, 4]})
+                      {"manna_node": m.node[sel], "message": m.seq[sel], "parameter_sets": m.count[sel]})
 
     def _trace_compose(self, tr, t0):
         for snd, rcv, a, b, nb, px in self.compose["sends"]:
@@ -311,10 +310,10 @@ class RunFrame:
                 tr.slice(COMPOSE, name, "pixels", t0 + a, t0 + b, {"bytes": nb, "pixels": px})
 
     def _trace_manna(self, tr, f, t0):
-        rows = self.rows
+        m = self.msgs
         for k in sorted(self.manna):
             name = f"manna{k}"
-            sel = np.nonzero(rows[:, 0] == k)[0]       # in send order (seq)
+            sel = np.nonzero(m.node == k)[0]       # in send order (seq)
             sent = self.ready_ps[sel]
             # the cost model's compute end; a last send may round past it
             fin = max(self.manna[k], int(sent.max()) if len(sent) else 0)
@@ -322,20 +321,19 @@ class RunFrame:
             if len(sel):
                 # the compute up to each send, with all sent at that instant
                 first = np.nonzero(np.diff(sent, prepend=-1))[0]
-                r = rows[sel]
-                rm = r[:, 5] == 1
+                rm, nbytes, count = m.is_rm[sel], m.nbytes[sel], m.count[sel]
                 n_rm = np.add.reduceat(rm.astype(np.int64), first)
                 n = np.diff(np.append(first, len(sel)))
-                to = np.bitwise_or.reduceat(np.left_shift(1, r[:, 2]), first)
+                to = np.bitwise_or.reduceat(np.left_shift(1, m.unit[sel]), first)
                 what = np.where(n_rm == n, "RM maps", np.where(n_rm == 0, "parameter sets",
                                                                "parameter sets, RM maps"))
                 masks = {m: ",".join(self.names[c] for c in range(len(self.names)) if m >> c & 1)
                          for m in np.unique(to).tolist()}
                 t_end = sent[first]
                 tr.slices(MANNA, name, what, t0 + np.append(0, t_end[:-1]), t0 + t_end,
-                          {"messages": n, "bytes": np.add.reduceat(r[:, 3], first),
-                           "parameter_sets": np.add.reduceat(np.where(rm, 0, r[:, 4]), first),
-                           "rm_entries": np.add.reduceat(np.where(rm, r[:, 4], 0), first),
+                          {"messages": n, "bytes": np.add.reduceat(nbytes, first),
+                           "parameter_sets": np.add.reduceat(np.where(rm, 0, count), first),
+                           "rm_entries": np.add.reduceat(np.where(rm, count, 0), first),
                            "to": np.array([masks[m] for m in to.tolist()])})
                 last = int(t_end[-1])
             else:
@@ -344,11 +342,11 @@ class RunFrame:
                 tr.slice(MANNA, name, "compute", t0 + last, t0 + fin, {"messages": 0})
 
     def _trace_links(self, tr, t0, links_seen):
-        net, rows = self.net, self.rows
+        net, m = self.net, self.msgs
         util = {}
         if net is not None:
-            nbytes = rows[:, 3]
-            psets = np.where(rows[:, 5] == 0, rows[:, 4], 0)
+            nbytes = m.nbytes
+            psets = np.where(m.is_rm, 0, m.count)
             for n in net.link_names:
                 s, e, who = net.link_grants(n)
                 if not len(s):
@@ -365,7 +363,7 @@ class RunFrame:
             tr.counter(LINKS, f"{n} utilisation", t0, {"value": util.get(n, 0.0)})
 
     def _trace_visa(self, tr, f, t0):
-        rows = self.rows
+        m = self.msgs
         for c in sorted(self.timelines):
             tl = self.timelines[c]
             name = f"visa{c} ({self.names[c]})"
@@ -377,8 +375,8 @@ class RunFrame:
                     continue
                 args = {}
                 if kind not in (TL_FCM_INIT, TL_DRAIN):
-                    r = rows[self.delivered[c][x[:, 4]]]
-                    args = {"manna_node": r[:, 0], "message": r[:, 1]}
+                    i = self.delivered[c][x[:, 4]]
+                    args = {"manna_node": m.node[i], "message": m.seq[i]}
                 if kind == TL_TRIANGLES:
                     args["parameter_sets"] = x[:, 3]
                 elif kind in (TL_RM_LOAD, TL_FCM_INIT):
