@@ -23,7 +23,9 @@ from hypothesis import strategies as st
 import runutil as U
 from mannavisa.config import load_config
 from mannavisa.errors import ConfigError
-from mannavisa.system.run import Run, build_units, run
+from mannavisa.system.records import DepthPart
+from mannavisa.system.run import run
+from mannavisa.system.units import assemble, build_units
 from network.host.transport import InprocTransport
 from visa import fixedpoint as fx
 from visa import setupproc
@@ -232,16 +234,15 @@ def test_depth_tie_rule_lower_visa_wins():
     pixel; equal z: the lower VISA (share) of the view; none written: the
     background."""
     cfg = load_config(U.config("mono"), [*SMALL, "system.decomposition=depth", "system.channels=3"])
-    r = Run(cfg, InprocTransport())
+    units, _ = build_units(cfg, ["mono"])
     h, w = 160, 192
     rng = np.random.default_rng(5)
     imgs = [rng.integers(0, 256, (h, w, 3), dtype=np.uint8) for _ in range(3)]
     z = [rng.integers(0, 4, h * w).astype(np.uint32) for _ in range(3)]     # many ties
     wr = [rng.random(h * w) < 0.6 for _ in range(3)]
-    parts = {c: ([0, 1, 2], imgs[c]) for c in range(3)}
-    depth = {c: {"z": z[c], "written": wr[c]} for c in range(3)}
-    r._compose(0, parts, depth, None)
-    got = r.images["mono"].reshape(-1, 3)
+    parts = {c: imgs[c] for c in range(3)}
+    depth = {c: DepthPart(int(wr[c].sum()), 0, z[c], wr[c]) for c in range(3)}
+    got = assemble("depth", units, 0, parts, depth).reshape(-1, 3)
     for p in range(0, h * w, 7):
         cands = [(int(z[c][p]), c) for c in range(3) if wr[c][p]]
         c = min(cands)[1] if cands else 0        # unwritten: VISA .0's background

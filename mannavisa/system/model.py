@@ -39,7 +39,7 @@ from .frames import RunScene
 from .records import (Delivery, FrameRecord, LinkMessages, NodeFinish, Schedule, UnitResult, local_items,
                       payload_table)
 from .trace import RunFrame, to_ps, trace_end
-from .units import assemble, build_units, compositing_timing, depth_part
+from .units import assemble, build_units, compositing_sends, depth_part
 
 #: id(mesh) -> (the mesh, {(nodes, node): node_share}): the runs of a study
 #: that share one mesh object (mesh=...) split it once; the entry goes
@@ -291,12 +291,14 @@ class SystemModel:
         msgs, finish, net, setup = fr_in["msgs"], fr_in["finish"], fr_in["net"], fr_in["setup"]
         chst = {c: results[c].stats for c in sorted(results)}
         depth = {c: results[c].depth for c in results if results[c].depth is not None}
-        comp = {"end_ps": 0, "links": {}, "sends": []}
+        comp, comp_net = {"end_ps": 0, "sends": []}, None
         if self.decomposition == "depth":
-            comp = compositing_timing(self.units, {c: to_ps(s["end_s"]) for c, s in chst.items()}, depth,
-                                      len(self.chans), float(self.cfg["system"]["link_bandwidth"]),
-                                      to_ps(2 * float(self.cfg["system"]["link_latency"])),
-                                      to_ps(float(self.cfg["visa"]["t_pixel"])))
+            comp, comp_net = compositing_sends(self.units, {c: to_ps(s["end_s"]) for c, s in chst.items()},
+                                               depth, len(self.chans), self.net, net,
+                                               to_ps(float(self.cfg["visa"]["t_pixel"])))
+        # the compositing messages' share of each link it crossed: (bytes, busy s)
+        comp_links = {n: (int(comp_net.link_bytes[n]), comp_net.link_busy[n]) for n in comp_net.link_names
+                      if comp_net.link_bytes[n]} if comp_net is not None else {}
         manna_end = max((n.finish_s for n in finish), default=0.0)
         visa_end = max((s["end_s"] for s in chst.values()), default=0.0)
         t = max(manna_end, visa_end, sched.net_end, comp["end_ps"] / 1e12)
@@ -306,16 +308,21 @@ class SystemModel:
         for c, s in chst.items():
             self.visa_busy[c] += s["busy_s"]
             self.visa_stall[c] += s["fb_stall_s"]
+        fr_busy = {name: busy for name, _, busy in sched.links}
         for name, b, busy in sched.links:
             self.link_bytes[name] = self.link_bytes.get(name, 0) + b
             self.link_busy[name] = self.link_busy.get(name, 0.0) + busy
+        for name, (b, busy) in comp_links.items():
+            # compositing on the same links as the geometry: in their totals
+            self.link_bytes[name] = self.link_bytes.get(name, 0) + b
+            self.link_busy[name] = self.link_busy.get(name, 0.0) + busy
+            self.compose_bytes[name] = self.compose_bytes.get(name, 0) + b
+            self.compose_busy[name] = self.compose_busy.get(name, 0.0) + busy
+            fr_busy[name] = fr_busy.get(name, 0.0) + busy
         fr_setup = {}
         for c, (sel, st_ps, en_ps) in setup.items():
             fr_setup[c] = float(int((en_ps - st_ps).sum()) / 1e12)
             self.setup_busy[c] += fr_setup[c]
-        for name, (nb, busy_ps) in comp["links"].items():
-            self.compose_bytes[name] = self.compose_bytes.get(name, 0) + nb
-            self.compose_busy[name] = self.compose_busy.get(name, 0.0) + busy_ps / 1e12
         is_pset = ~msgs.is_rm
         n_psets = int(msgs.count[is_pset].sum())
         self.psets += n_psets
@@ -323,7 +330,7 @@ class SystemModel:
         self.pset_bytes += int(msgs.nbytes[is_pset].sum())
         self.wire_bytes += int(msgs.wire_bytes.sum())
         # the frame's own utilisations and bottleneck (stats() gives the run's)
-        fr_link = max((busy for _, _, busy in sched.links), default=0.0) / t if t > 0 else 0.0
+        fr_link = max(fr_busy.values(), default=0.0) / t if t > 0 else 0.0
         fr_visa = max((s["busy_s"] for s in chst.values()), default=0.0) / t if t > 0 else 0.0
         fr_manna = manna_end / t if t > 0 else 0.0
         fr_v = [{"busy": st["busy_s"] / t, "fb_stall": st["fb_stall_s"] / t} if t > 0 else
@@ -331,14 +338,14 @@ class SystemModel:
         cand = {"link": fr_link, "visa": fr_visa, "manna": fr_manna,
                 "setup": (max(fr_setup.values(), default=0.0) / t if t > 0 else 0.0)
                 if self.dedicated else None,
-                "compositing": (max((b for _, b in comp["links"].values()), default=0) / 1e12 / t
+                "compositing": (max((b for _, b in comp_links.values()), default=0.0) / t
                                 if t > 0 else 0.0) if self.decomposition == "depth" else None}
         # the frame's timeline: where its time went, and the trace
         delivered = {c: msgs.to_unit(c) for c in range(len(self.units))}
         timelines = {c: results[c].timeline for c in sorted(results)}
         link_dlv = net.delivery if net is not None else np.zeros(0)
         fr = RunFrame(msgs, [[n.node, n.finish_s] for n in finish], net, timelines, delivered,
-                      self.unames, link_dlv, setup, comp)
+                      self.unames, link_dlv, setup, comp, comp_net)
         split = fr.split({c: to_ps(s["fb_stall_s"]) for c, s in chst.items()})
         if self.trace is not None and self.trace.traced(f):
             fr.trace(self.trace, f, self._t_ps, self._links_seen, split)
@@ -349,7 +356,8 @@ class SystemModel:
                "rm_entries": int(msgs.count[msgs.is_rm].sum()),
                "rm_loads": int(sum(s.get("rm_loads", 0) for s in chst.values())),
                "link_bytes": int(msgs.nbytes.sum()),
-               "bottleneck": bottleneck(cand, fr_v, n_psets > 0),
+               "bottleneck": _shared_link(bottleneck(cand, fr_v, n_psets > 0), fr_busy,
+                                          {n: busy for n, (_, busy) in comp_links.items()}),
                "time_by_resource_s": {k: v / 1e12 for k, v in split.items()},
                "channels": {self.unames[c]: {k: v for k, v in s.items()} for c, s in chst.items()}}
         self.per_frame.append(rec)
@@ -448,7 +456,7 @@ class SystemModel:
                 "setup": max((frac(b) for b in self.setup_busy), default=0.0) if self.dedicated else None,
                 "compositing": max((c["utilization"] for c in compose), default=0.0)
                 if self.decomposition == "depth" else None}
-        bott = bottleneck(cand, visa, self.psets > 0)
+        bott = _shared_link(bottleneck(cand, visa, self.psets > 0), self.link_busy, self.compose_busy)
         used = self.topo.used_switches([self.topo.route(f"manna{k}", f"visa{c}")
                                         for k in range(self.n_nodes) for c in range(len(self.units))])
         return {
@@ -481,6 +489,16 @@ class SystemModel:
             "rm_entries_computed": int(sum(fr["rm_entries"] for fr in self.per_frame)),
             "per_frame": self.per_frame,
         }
+
+
+def _shared_link(bott: str, busy: dict, compositing: dict) -> str:
+    """A link-bound frame or run whose busiest link spends more than half
+    its busy time on depth compositing is compositing-bound (the link is
+    shared by geometry and compositing: system.units.compositing_sends)."""
+    if bott != "link" or not compositing or not busy:
+        return bott
+    n = max(busy, key=lambda k: (busy[k], k))
+    return "compositing" if compositing.get(n, 0.0) > 0.5 * busy[n] else bott
 
 
 def message_rows(tables, wire_len: dict | None = None):

@@ -217,16 +217,18 @@ class RunFrame:
     VISA's timeline with the message ids of its deliveries."""
 
     def __init__(self, msgs, manna, net, timelines, delivered, names, link_dlv=None,
-                 setup=None, compose=None):
+                 setup=None, compose=None, compose_net=None):
         """link_dlv: each message's delivery by the links (s; before a
         dedicated setup processor); setup: {VISA: (messages, start ps, end
         ps)} of its setup processor's batches; compose: the depth
-        compositing's (system.units.compositing_timing)."""
+        compositing's sends (system.units.compositing_sends) and
+        compose_net the network model's result for them."""
+        self.compose_net = compose_net
         self.msgs = msgs
         self.dlv_ps = (np.rint(np.asarray(link_dlv, np.float64) * PS_PER_S).astype(np.int64)
                        if link_dlv is not None and len(link_dlv) == len(msgs) else None)
         self.setup = setup or {}
-        self.compose = compose or {"end_ps": 0, "links": {}, "sends": []}
+        self.compose = compose or {"end_ps": 0, "sends": []}
         self.ready_ps = np.rint(np.asarray(msgs.ready_s, np.float64) * PS_PER_S).astype(np.int64)
         self.manna = {int(k): to_ps(fin) for k, fin in manna}
         self.net = net
@@ -342,21 +344,27 @@ class RunFrame:
                 tr.slice(MANNA, name, "compute", t0 + last, t0 + fin, {"messages": 0})
 
     def _trace_links(self, tr, t0, links_seen):
-        net, m = self.net, self.msgs
+        m = self.msgs
         util = {}
-        if net is not None:
-            nbytes = m.nbytes
-            psets = np.where(m.is_rm, 0, m.count)
+        # the geometry's grants, then the depth compositing's (after the
+        # geometry on every link they share: system.units.compositing_sends)
+        passes = [(self.net, "busy", m.nbytes, np.where(m.is_rm, 0, m.count))]
+        if self.compose_net is not None:
+            cb = np.array([x[4] for x in self.compose["sends"]], np.int64)
+            passes.append((self.compose_net, "compositing", cb, np.zeros(len(cb), np.int64)))
+        for net, what, nbytes, psets in passes:
+            if net is None:
+                continue
             for n in net.link_names:
                 s, e, who = net.link_grants(n)
                 if not len(s):
                     continue
                 links_seen.add(n)
-                util[n] = float((e - s).sum()) / self.end if self.end > 0 else 0.0
+                util[n] = util.get(n, 0.0) + (float((e - s).sum()) / self.end if self.end > 0 else 0.0)
                 # busy periods: grants back to back are one period
                 first = np.nonzero(np.append(True, s[1:] != e[:-1]))[0]
                 last = np.append(first[1:], len(s)) - 1
-                tr.slices(LINKS, n, "busy", t0 + s[first], t0 + e[last],
+                tr.slices(LINKS, n, what, t0 + s[first], t0 + e[last],
                           {"bytes": np.add.reduceat(nbytes[who], first), "messages": last - first + 1,
                            "parameter_sets": np.add.reduceat(psets[who], first)})
         for n in sorted(links_seen, key=natural_key):

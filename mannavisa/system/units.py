@@ -65,39 +65,59 @@ def compositing_bytes(part: DepthPart) -> int:
     return part.pixels * fx.COMPOSE_PIXEL_BYTES + part.runs * fx.COMPOSE_RUN_BYTES
 
 
-def compositing_timing(units, end_ps: dict, depth: dict, n_views: int, bw: float,
-                       latency_ps: int, t_pix_ps: int) -> dict:
-    """Depth compositing (sort-last): every other VISA of a view sends the
-    colour and z of the pixels it wrote (compositing_bytes) over the
-    crossbar to the view's first VISA, which merges them by z as they come.
-    That VISA's input link takes the senders one after the other, in the
-    order they finish (ties: by VISA), once it has finished its own
-    triangles; the merge (a z compare and write per pixel, t_pixel) keeps
-    up with the link, so the view is done a pixel after the last byte
-    arrives.  end_ps: each unit's end (ps), depth: its DepthPart;
-    latency_ps: VISA -> crossbar -> VISA.  Returns {"end_ps", "links":
-    {name: (bytes, busy ps)}, "sends": [(sender, receiver, start ps, end
-    ps, bytes, pixels)]}; a link is named by its senders and receiver,
-    e.g. visa1,visa2,visa3->visa0."""
-    out = {"end_ps": 0, "links": {}, "sends": []}
+def compositing_sends(units, end_ps: dict, depth: dict, n_views: int, net, geometry, t_pix_ps: int):
+    """Depth compositing (sort-last) over the modeled crossbar: every other
+    VISA of a view sends the colour and z of the pixels it wrote
+    (compositing_bytes, one message) to the view's first VISA, which merges
+    them by z as they come; the merge (a z compare and write per pixel,
+    t_pixel) keeps up with the link, so the view is done a pixel after the
+    last byte arrives.  A sender starts once it and the receiver have
+    finished their own triangles (the receiver asks when its z-buffer is
+    final), and on each link of its route after the frame's geometry
+    (geometry: the network model's SimResult of the MANNA messages, or
+    None): the frame's geometry goes first on a link, and compositing
+    never delays it.  The senders' messages then contend with each other
+    through the switches' ports and round-robin arbitration (net: the
+    run's network.model.links.NetworkModel).
+
+    end_ps: each unit's end; depth: its DepthPart.  Returns ({"end_ps",
+    "sends": [(sender, receiver, start ps, end ps, bytes, pixels)]}, the
+    SimResult of the compositing messages or None)."""
+    lat = net.latency_ticks
+    last = {}
+    if geometry is not None:
+        for n in net.link_names:
+            e = geometry.link_grants(n)[1]
+            if len(e):
+                last[n] = int(e.max())
+    ids, src, dst, nb, rdy, px = [], [], [], [], [], []
     for v in range(n_views):
         us = [c for c, u in enumerate(units) if u.view == v]
-        c0, senders = us[0], us[1:]
-        free = end_ps[c0]
-        order = sorted(senders, key=lambda c: (end_ps[c], c))
-        end = free
-        tot_b = busy = 0
-        for c in order:
-            nb = compositing_bytes(depth[c])
-            start = max(end_ps[c], free)
-            free = start + (latency_ps + int(round(nb / bw * 1e12)) if nb else 0)
-            out["sends"].append((c, c0, start, free, nb, depth[c].pixels))
-            tot_b, busy = tot_b + nb, busy + (free - start)
-            end = free + (t_pix_ps if nb else 0)
-        if senders:      # the compositing VISA's one input link carries them all
-            out["links"][f"{','.join(f'visa{c}' for c in senders)}->visa{c0}"] = (tot_b, busy)
-        out["end_ps"] = max(out["end_ps"], end if senders else 0)
-    return out
+        c0 = us[0]
+        for c in us[1:]:
+            b = compositing_bytes(depth[c])
+            if not b:
+                continue
+            route = net.topology.route(f"visa{c}", f"visa{c0}")
+            free = max((last.get(L, 0) - k * lat for k, L in enumerate(route)), default=0)
+            ids.append(c)
+            src.append(f"visa{c}")
+            dst.append(f"visa{c0}")
+            nb.append(b)
+            rdy.append(max(end_ps[c], end_ps[c0], free))
+            px.append(depth[c].pixels)
+    out = {"end_ps": 0, "sends": []}
+    if not ids:
+        return out, None
+    ids = np.asarray(ids, np.int64)
+    res = net.simulate({"msg_id": ids, "src": src, "dst": dst, "nbytes": np.asarray(nb, np.int64),
+                        "ready_time": np.asarray(rdy, np.float64) * 1e-12, "order_key": ids[:, None],
+                        "src_id": ids, "dst_id": np.asarray([int(d[4:]) for d in dst], np.int64)})
+    dl = res.delivery_ticks
+    for i, c in enumerate(ids.tolist()):
+        out["sends"].append((c, int(dst[i][4:]), rdy[i], int(dl[i]), nb[i], px[i]))
+    out["end_ps"] = int(dl.max()) + t_pix_ps
+    return out, res
 
 
 def assemble(decomposition: str, units, view: int, parts: dict, depth: dict) -> np.ndarray:
