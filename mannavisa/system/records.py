@@ -209,7 +209,7 @@ def payload_table(items) -> dict:
 
 
 
-def local_items(tables, units, n_phases, layout: str) -> list:
+def local_items(tables, n_phases, layout: str) -> list:
     """The payload_table items of nodes' frames in this process, without
     the wire: tables [(MannaNode, MessageTable)]; n_phases(unit): the RM
     phases of the unit's view (a stream carries its batches' phases only
