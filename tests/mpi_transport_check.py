@@ -8,11 +8,14 @@ import sys
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 import numpy as np  # noqa: E402
 
 from network.host.transport import MPITransport  # noqa: E402
 from network.host.wire import decode_envelope, encode_envelope, pack_array, unpack_array  # noqa: E402
+
+import wire_kinds  # noqa: E402,F401  (the test-only envelope kinds)
 
 
 def payload(src: int, dst: int) -> bytes:

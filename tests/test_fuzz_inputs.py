@@ -58,6 +58,8 @@ import pytest
 from hypothesis import HealthCheck, Phase, given, settings
 from hypothesis import strategies as st
 
+import wire_kinds  # noqa: F401  (the test-only envelope kinds)
+
 ROOT = Path(__file__).resolve().parents[1]
 PACKAGES = ("manna", "visa", "network", "mannavisa")
 MAX_LINE = 400          # a "clear" one-line message: the reason, not a dump of the input

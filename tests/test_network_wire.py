@@ -11,6 +11,8 @@ from hypothesis import strategies as st
 from mannavisa.errors import INPUT_ERRORS, UserError, user_message
 from network.errors import NetworkError, WireError
 from network.host import wire
+
+import wire_kinds  # noqa: F401  (the test-only envelope kinds)
 from network.host.wire import (SCHEMA_VERSION, decode_envelope, encode_envelope, pack_array,
                           register_kind, unpack_array)
 

@@ -95,9 +95,3 @@ def normal_initializer(p: dict, spans):
         yield row, a, b, [nm[c] + dx0 * p["dndx"][c] for c in range(3)]
         for c in range(3):
             nm[c] += p["dndy"][c]
-
-
-def exact_angles(n) -> tuple[float, float]:
-    """Float a1, a2 in degrees (for tests and the accuracy study)."""
-    x, y, z = n
-    return math.degrees(math.atan2(x, z)), math.degrees(math.atan2(y, z))

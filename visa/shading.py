@@ -119,8 +119,3 @@ NAMES = tuple(METHODS)
 
 def method(name: str) -> ShadingMethod:
     return METHODS[name]
-
-
-def mode_of_method(name: str) -> int:
-    """Hardware mode (ctrl bits 0-2) of a method's parameter sets."""
-    return METHODS[name].mode

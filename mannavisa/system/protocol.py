@@ -26,8 +26,6 @@ from .records import (MESSAGE_COLUMNS, DepthPart, LinkMessages, NodeFinish, Pset
                       UnitResult, split_records as _split)
 
 _int = (int, None)
-_str = (str, None)
-_bytes = (bytes, None)
 
 
 def _layout(v, body):

@@ -368,32 +368,3 @@ def _array_check(v, body):
     except WireError as e:
         return str(e).split(": ", 1)[1]
     return True
-
-
-# ------------------------------------------------------------ built-in kinds
-def _nonneg(v, body):
-    return v >= 0 or f"must be >= 0, got {v}"
-
-
-def _positive(v, body):
-    return v > 0 or f"must be > 0, got {v}"
-
-
-def _paramsets_len(v, body):
-    n, rs = body.get("n"), body.get("record_size")
-    if type(n) is int and type(rs) is int and len(v) != n * rs:
-        return f"{len(v)} bytes of data for n={n} x record_size={rs} = {n * rs}"
-    return True
-
-
-# Parameter sets (~96 B each, paper) bound for one VISA, as packed records.
-register_kind("paramsets", {
-    "n": (int, _nonneg),
-    "record_size": (int, _positive),
-    "data": (bytes, _paramsets_len),
-})
-# A generic numpy payload, e.g. pixels or statistics.
-register_kind("array", {
-    "name": (str, None),
-    "array": (dict, _array_check),
-})
