@@ -17,19 +17,18 @@ from __future__ import annotations
 import os
 import signal
 import time
-from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import numpy as np
 
 from network.host.wire import encode_envelope
 
-from ..output import write_png
 from ..progress import FrameProgress
 from . import protocol as proto
 from .frames import composite, composite_planes, image_name
 from .model import SystemModel, message_rows
 from .records import LinkMessages, payload_table
+from .writer import ImageWriter
 
 
 def _fault_hook(rank: int, frame: int):
@@ -75,8 +74,19 @@ class Run:
         self.nodes = {k: m.make_node(k) for k in range(m.n_nodes) if self.node_rank[k] == self.rank}
         self.visas = {c: m.make_visa(c) for c in range(len(m.units)) if self.visa_rank[c] == self.rank}
         self.images = {}           # this rank's views: the last frame's pictures
-        self._writer = None         # background PNG writer (thread), started on first use
-        self._pending = []
+        self._writer = ImageWriter()
+        self._write, self._drain = self._writer.write, self._writer.drain
+        #: CPU seconds of this process's main thread per part (benchmarks/
+        #: rank_busy.py): the model's roles, the wire (encode, decode) and the
+        #: collectives; CPU, not wall, so that oversubscription does not count
+        self.busy_s = dict.fromkeys(("manna", "network", "visa", "collect", "wire", "wait"), 0.0)
+        self._t = time.thread_time()
+
+    def _lap(self, part: str):
+        """Charge the CPU time since the last lap to `part`."""
+        t = time.thread_time()
+        self.busy_s[part] += t - self._t
+        self._t = t
 
     # the model's, as the run's callers read them
     scene = property(lambda self: self.model.scene)
@@ -109,6 +119,7 @@ class Run:
     def _frame(self, f: int, out_dir=None):
         m = self.model
         _fault_hook(self.rank, f)
+        self._t = time.thread_time()
         if f == 0:
             m.startup_rm(self.visas)
         jobs, loads = m.rm_jobs(f)
@@ -118,6 +129,7 @@ class Run:
         tables, finish, wire_len = [], [], {}
         for k, node in sorted(self.nodes.items()):
             t, fin = m.manna_frame(f, node, jobs)
+            self._lap("manna")
             wl = np.zeros(len(t.seq), np.int64)
             for seq in sorted(t.rm_maps):
                 data = proto.encode_rm(f, int(t.channel[seq]), k, seq, t.rm_maps[seq])
@@ -134,11 +146,12 @@ class Run:
             finish.append(fin)
             wire_len[k] = wl
         bundles = [encode_envelope("bundle", self.rank, {"items": items}) for items in per_rank]
+        desc = proto.encode_descriptors(self.rank, LinkMessages.from_table(*message_rows(tables, wire_len)), finish)
+        self._lap("wire")
         self._idle()
         recv = self.tp.alltoall_bytes(bundles)
-        gathered = self.tp.gather_bytes(
-            proto.encode_descriptors(self.rank, LinkMessages.from_table(*message_rows(tables, wire_len)), finish),
-            root=0)
+        gathered = self.tp.gather_bytes(desc, root=0)
+        self._lap("wait")
         sched = items = None
         # VISA side: decode everything first (all-or-nothing), then render
         if self.rank == 0:
@@ -146,16 +159,24 @@ class Run:
                      for r, d in enumerate(gathered)]
             msgs = LinkMessages(*(np.concatenate([getattr(p[0], a) for p in parts])
                                   for a in LinkMessages.__dataclass_fields__))
-            sched = proto.encode_schedule(m.network_frame(f, msgs, [x for p in parts for x in p[1]]))
+            self._lap("wire")
+            sched = m.network_frame(f, msgs, [x for p in parts for x in p[1]])
+            self._lap("network")
+            sched = proto.encode_schedule(sched)
         elif self.visas:
             items = proto.decode_bundles(recv, m.rm_size, m.layout)
+        self._lap("wire")
         self._idle()                      # every rank: a collective
-        sched = proto.decode_schedule(self.tp.bcast_bytes(sched, root=0), len(m.units))
+        sched = self.tp.bcast_bytes(sched, root=0)
+        self._lap("wait")
+        sched = proto.decode_schedule(sched, len(m.units))
         if self.visas and items is None:
             items = proto.decode_bundles(recv, m.rm_size, m.layout)
         results = []
         if self.visas:
-            dl = m.deliveries(f, sched, self.visas, payload_table(items))
+            pay = payload_table(items)
+            self._lap("wire")
+            dl = m.deliveries(f, sched, self.visas, pay)
             need = composite_planes(self.cfg, m.names) if (out_dir is not None and self.rank != 0) else {}
             for c, vn in sorted(self.visas.items()):
                 whole_view = m.decomposition == "channels"
@@ -165,19 +186,25 @@ class Run:
                     self.images[m.names[c]] = img = vn.r.image().copy()
                     if out_dir is not None:
                         self._write(Path(out_dir) / image_name(f, m.names[c]), img)
+            self._lap("visa")
         if self.rank != 0:
             # this rank's images of the frame are on disk before rank 0
             # hears the frame is done (complete frames only in --out)
             self._drain(raise_errors=True)
+        res = proto.encode_results(self.rank, results)
+        self._lap("wire")
         self._idle()
-        got = self.tp.gather_bytes(proto.encode_results(self.rank, results), root=0)
+        got = self.tp.gather_bytes(res, root=0)
+        self._lap("wait")
         if self.rank == 0:
             n_dl = m.deliveries_per_unit()
             depth_units = {c for c, u in enumerate(m.units) if u.share is not None}
             res = {u.unit: u for r, data in enumerate(got)
                    for u in proto.decode_results(data, r, len(m.units), m.shape, n_dl, depth_units, self.shade)}
+            self._lap("wire")
             rec = m.collect(f, sched, res)
             self._write_frame(f, rec, res, out_dir)
+            self._lap("collect")
 
     def _phases(self, f: int, unit: int) -> int:
         return self.model.scene.state(f).chans[self.model.units[unit].view].n_phases
@@ -216,33 +243,6 @@ class Run:
         req = comm.Ibarrier()
         while not req.Test():
             time.sleep(IDLE_SLEEP_S)
-
-    def _write(self, path: Path, img: np.ndarray):
-        """Write a PNG in the background (zlib releases the GIL)."""
-        if self._writer is None:
-            self._writer = ThreadPoolExecutor(max_workers=1, thread_name_prefix="png")
-        # keep only unfinished writes (a long run would otherwise hold every
-        # frame's Future); a finished write's error surfaces here
-        still = []
-        for fut in self._pending:
-            if not fut.done():
-                still.append(fut)
-            elif fut.exception() is not None:
-                self._pending = still
-                raise fut.exception()
-        self._pending = still
-        self._pending.append(self._writer.submit(write_png, path, img))
-
-    def _drain(self, raise_errors: bool):
-        err = None
-        for fut in self._pending:
-            try:
-                fut.result()
-            except BaseException as e:      # noqa: BLE001 - re-raised below
-                err = err or e
-        self._pending = []
-        if err is not None and raise_errors:
-            raise err
 
     # -- checkpoints (system/checkpoint.py) --------------------------------
     def roles(self) -> dict:
