@@ -8,7 +8,10 @@ from __future__ import annotations
 import argparse
 import sys
 
+from network.errors import TransportError
+
 from .cli import cmd_run_worker, run_options
+from .errors import user_message
 from .progress import announce_compiles
 
 
@@ -26,7 +29,11 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv=None) -> int:
     announce_compiles()
     args = build_parser().parse_args(sys.argv[1:] if argv is None else argv)
-    return cmd_run_worker(args)
+    try:
+        return cmd_run_worker(args)
+    except TransportError as e:        # e.g. srun's tasks not joined by MPI: before any rank works
+        print(f"mannavisa: error: {user_message(e)}", file=sys.stderr)
+        return 2
 
 
 if __name__ == "__main__":

@@ -159,3 +159,21 @@ def test_compositing_waits_for_the_frames_geometry_on_its_links():
     # every byte the senders wrote crosses it, after the geometry's
     assert sum(e["args"]["bytes"] for e in comp) == U.link_into(st, "visa0")["bytes"] - sum(
         e["args"]["bytes"] for e in geo)
+
+
+@pytest.mark.timeout(120)
+def test_srun_tasks_that_mpi_did_not_join_are_refused(tmp_path):
+    """Under Slurm's srun with several tasks but without MPI's process
+    manager every task would be an MPI world of one and run the whole job
+    alone: the worker refuses in one line, before writing anything."""
+    out = tmp_path / "out"
+    env = U.child_env(SLURM_STEP_ID="0", SLURM_NTASKS="4", SLURM_STEP_NUM_TASKS="4")
+    import subprocess
+    import sys
+    p = subprocess.run([sys.executable, "-m", "mannavisa.worker", U.config("mono"), "--out", str(out),
+                        *U.sets("display.width=64", "display.height=48")],
+                       capture_output=True, text=True, env=env, timeout=110)
+    assert p.returncode == 2, p.stderr
+    lines = p.stderr.strip().splitlines()
+    assert len(lines) == 1 and "srun started 4 tasks but MPI sees 1 process" in lines[0], p.stderr
+    assert not out.exists()

@@ -97,6 +97,13 @@ class MPITransport(Transport):
         self.comm = MPI.COMM_WORLD if comm is None else comm
         self.rank = self.comm.Get_rank()
         self.size = self.comm.Get_size()
+        tasks = _slurm_tasks()
+        if comm is None and tasks > 1 and self.size == 1:
+            # srun started the tasks but MPI did not join them: each would
+            # run the whole job alone and write the same outputs
+            raise TransportError(f"transport 'mpi': srun started {tasks} tasks but MPI sees 1 process; "
+                                 "start them with MPI's process manager (srun --mpi=pmi2 or pmix, "
+                                 "as the MPI library was built) or under mpiexec")
 
     def alltoall_bytes(self, chunks):
         MPI = self._MPI
@@ -157,12 +164,24 @@ class MPITransport(Transport):
         self.comm.Abort(code)
 
 
+def _slurm_tasks() -> int:
+    """Tasks of the Slurm job step this process is one of (srun), or 0."""
+    if "SLURM_STEP_ID" not in os.environ:
+        return 0
+    try:
+        return int(os.environ.get("SLURM_STEP_NUM_TASKS") or os.environ.get("SLURM_NTASKS") or 0)
+    except ValueError:
+        return 0
+
+
 def _launched_by_mpi() -> bool:
+    """Started by an MPI launcher (mpiexec of MPICH or Open MPI, with or
+    without a hostfile, or Slurm's srun with several tasks)."""
     env = os.environ
     for k in ("PMI_SIZE", "PMI_RANK", "OMPI_COMM_WORLD_SIZE", "PMIX_RANK", "MPI_LOCALNRANKS"):
         if k in env:
             return True
-    return False
+    return _slurm_tasks() > 1
 
 
 def get_transport(kind: str = "auto") -> Transport:
