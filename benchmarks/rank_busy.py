@@ -14,7 +14,8 @@ network model and the frame's collection (compositing, totals, stats,
 the trace).  With W the work summed over ranks (everything but waiting)
 and S the serial part, N cores give at best W / (S + (W - S) / N)
 (Amdahl; the MANNA and VISA work spread evenly over the N - 1 other
-ranks).  Each run's stats (virtual times, bytes, bottleneck) are checked
+ranks).  Frame 0 is left out of the times (each process's start-up:
+cached kernels loaded on first call, the first reflectance maps).  Each run's stats (virtual times, bytes, bottleneck) are checked
 against an --embedded run of the same config: identical.
 """
 from __future__ import annotations
@@ -40,11 +41,19 @@ def _volatile(st):
 
 def worker(args) -> int:
     from mannavisa.config import load_config
-    from mannavisa.system.run import run
+    from mannavisa.system.run import Run
     from network.host.transport import MPITransport
     tp = MPITransport()
     cfg = load_config(args.config, args.set)
-    stats, r = run(cfg, tp, frames=args.frames)
+    r = Run(cfg, tp)
+    r.frames_total = args.frames
+    for f in range(args.frames):
+        if f == 1:
+            # frame 0 holds each process's start-up (cached kernels loaded on
+            # first call, the first maps): the steady state is frames 1..
+            r.busy_s = dict.fromkeys(r.busy_s, 0.0)
+        r.frame(f)
+    stats = r.stats() if tp.rank == 0 else None
     got = tp.gather_bytes(json.dumps(r.busy_s).encode(), root=0)
     if tp.rank == 0:
         Path(args.worker_out).write_text(json.dumps(
@@ -55,7 +64,7 @@ def worker(args) -> int:
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--config", default=str(ROOT / "configs" / "stereo.toml"))
-    ap.add_argument("--frames", type=int, default=3)
+    ap.add_argument("--frames", type=int, default=4)
     ap.add_argument("--np", default="2,4,8,16")
     ap.add_argument("--set", action="append", default=["display.width=640", "display.height=512"])
     ap.add_argument("--worker-out", help=argparse.SUPPRESS)

@@ -196,10 +196,18 @@ def test_decomposed_view_equals_one_visa(name, dec, n):
         assert arch["overlap"] > 1.0 and b["parameter_sets"] > a["parameter_sets"]
     else:
         assert arch["overlap"] == 1.0 and b["parameter_sets"] == a["parameter_sets"]
-        # one compositing link into each view's first VISA, carrying the others' pixels
-        assert len(arch["compositing_links"]) == len(arch["views"])
-        assert all(l["bytes"] > 0 and l["name"].count("visa") == n // len(arch["views"])
-                   for l in arch["compositing_links"])
+        # the others' pixels leave each on its own link and enter each
+        # view's first VISA on its input link (crossbar links of the model)
+        per = n // len(arch["views"])
+        comp = {l["name"]: l["bytes"] for l in arch["compositing_links"]}
+        links = {l["name"]: l["bytes"] for l in b["links"]}
+        assert all(comp[k] > 0 and k in links for k in comp)
+        into = [k for k in comp if k.endswith(tuple(f"->visa{v * per}" for v in range(len(arch["views"]))))]
+        assert len(into) == len(arch["views"])
+        for v in range(len(arch["views"])):
+            out = [k for k in comp if k.startswith(tuple(f"visa{v * per + i}->" for i in range(1, per)))]
+            assert len(out) == per - 1
+            assert comp[f"{U.link_into(b, f'visa{v * per}')['name']}"] == sum(comp[k] for k in out)
     for f in b["per_frame"]:
         assert sum(f["time_by_resource_s"].values()) == pytest.approx(f["virtual_time_s"], rel=1e-9, abs=1e-12)
 
@@ -352,5 +360,5 @@ def test_report_names_the_key_that_moves_a_setup_or_compositing_bottleneck():
     assert "setup.sets_per_s" in bottleneck_sentence(b, r.cfg)
     c, r = go("mono", "system.decomposition=depth", "system.channels=4", "scene.polygon_pixels=200")
     assert c["bottleneck"] == "compositing"
-    assert "system.link_bandwidth" in bottleneck_sentence(c, r.cfg) and "visa1,visa2,visa3->visa0" in \
+    assert "system.link_bandwidth" in bottleneck_sentence(c, r.cfg) and U.link_into(c, "visa0")["name"] in \
         bottleneck_sentence(c, r.cfg)

@@ -11,10 +11,11 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
-PACKAGES = ("visa", "network", "manna", "mannavisa")
-#: what each package may import (besides itself)
-ALLOWED = {"visa": set(), "network": set(), "manna": {"visa", "network"},
-           "mannavisa": {"visa", "network", "manna"}}
+PACKAGES = ("simtime", "visa", "network", "manna", "mannavisa")
+#: what each package may import (besides itself); simtime (virtual time's
+#: unit) is below every layer
+ALLOWED = {"simtime": set(), "visa": {"simtime"}, "network": {"simtime"}, "manna": {"simtime", "visa", "network"},
+           "mannavisa": {"simtime", "visa", "network", "manna"}}
 
 
 def modules(root: Path) -> dict[str, Path]:

@@ -43,7 +43,7 @@ from .shading import EXTENDED_MODES, MODE_FAST_PHONG, MODE_GOURAUD, MODE_PHONG, 
 from .zfilter import ZFilter
 
 RM_SLOTS = 8
-PS = 1e-12
+from simtime import S_PER_TICK as PS  # seconds per tick (1 ps)
 #: Gouraud: the RGB pipeline carries lightness R, G, B as s1.30; the HLS
 #: table is addressed by its top 12 fraction bits, rounded, clamped.
 GOURAUD_SHIFT = fx.N_FRAC_BITS - fx.RM_BITS

@@ -27,7 +27,7 @@ _NO_VDIR = np.zeros((0, 3))
 _NO_SPEC = np.zeros(1)
 
 RM_SLOTS = 8
-PS = 1e-12
+from simtime import S_PER_TICK as PS  # seconds per tick (1 ps)
 
 
 class VisaRenderer:

@@ -22,6 +22,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from simtime import TICKS_PER_S
+
 from . import fixedpoint as fx
 from .shading import METHODS
 
@@ -54,7 +56,7 @@ def batch_bytes(vertices, triangles, runs, vbytes: int, ext_bytes: int, table: i
 
 def ps_per_set(sets_per_s: float) -> int:
     """The processor's time per parameter set, integer ps."""
-    return max(int(round(1e12 / float(sets_per_s))), 1)
+    return max(int(round(TICKS_PER_S / float(sets_per_s))), 1)
 
 
 def schedule(arrival_ps: np.ndarray, counts: np.ndarray, t_set_ps: int):

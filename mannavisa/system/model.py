@@ -25,6 +25,8 @@ import weakref
 
 import numpy as np
 
+from simtime import S_PER_TICK, TICKS_PER_S, to_ticks_array
+
 from manna.node import MannaNode, node_share, split_faces
 from network.errors import WireError
 from network.model.links import NetworkModel
@@ -205,12 +207,12 @@ class SystemModel:
         setup = {}
         if self.dedicated and res is not None:
             arrive = arrive.copy()
-            dl_ps = np.rint(arrive * 1e12).astype(np.int64)
+            dl_ps = to_ticks_array(arrive)
             for c in range(len(self.units)):
                 sel = np.nonzero((msgs.unit == c) & ~msgs.is_rm)[0]
                 sel = sel[np.argsort(dl_ps[sel], kind="stable")]     # FIFO, ties in send order
                 st_ps, en_ps = setupproc.schedule(dl_ps[sel], msgs.count[sel], self.t_set_ps)
-                arrive[sel] = en_ps * 1e-12
+                arrive[sel] = en_ps * S_PER_TICK
                 setup[c] = (sel, st_ps, en_ps)
         arrivals = []
         for c in range(len(self.units)):
@@ -301,7 +303,7 @@ class SystemModel:
                       if comp_net.link_bytes[n]} if comp_net is not None else {}
         manna_end = max((n.finish_s for n in finish), default=0.0)
         visa_end = max((s["end_s"] for s in chst.values()), default=0.0)
-        t = max(manna_end, visa_end, sched.net_end, comp["end_ps"] / 1e12)
+        t = max(manna_end, visa_end, sched.net_end, comp["end_ps"] / TICKS_PER_S)
         self.frame_times.append(t)
         for n in finish:
             self.manna_busy[n.node] += n.finish_s
@@ -321,7 +323,7 @@ class SystemModel:
             fr_busy[name] = fr_busy.get(name, 0.0) + busy
         fr_setup = {}
         for c, (sel, st_ps, en_ps) in setup.items():
-            fr_setup[c] = float(int((en_ps - st_ps).sum()) / 1e12)
+            fr_setup[c] = float(int((en_ps - st_ps).sum()) / TICKS_PER_S)
             self.setup_busy[c] += fr_setup[c]
         is_pset = ~msgs.is_rm
         n_psets = int(msgs.count[is_pset].sum())
@@ -358,7 +360,7 @@ class SystemModel:
                "link_bytes": int(msgs.nbytes.sum()),
                "bottleneck": _shared_link(bottleneck(cand, fr_v, n_psets > 0), fr_busy,
                                           {n: busy for n, (_, busy) in comp_links.items()}),
-               "time_by_resource_s": {k: v / 1e12 for k, v in split.items()},
+               "time_by_resource_s": {k: v / TICKS_PER_S for k, v in split.items()},
                "channels": {self.unames[c]: {k: v for k, v in s.items()} for c, s in chst.items()}}
         self.per_frame.append(rec)
         images = {}

@@ -17,7 +17,7 @@ from visa import extension, paramset
 from visa.errors import ParamsetError
 from visa.shading import EXTENDED_MODES, MODE_FAST_PHONG, MODE_PHONG
 
-from network.model.links import HORIZON_TICKS, TICK
+from simtime import HORIZON_TICKS, S_PER_TICK as TICK
 from visa.node import TIMELINE_COLUMNS, TL_DRAIN
 
 from ..errors import user_message

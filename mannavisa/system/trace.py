@@ -29,6 +29,8 @@ from pathlib import Path
 
 import numpy as np
 
+from simtime import TICKS_PER_S, TICKS_PER_US, to_ticks
+
 from network.model.topology import natural_key
 from visa.node import TL_DRAIN, TL_FCM_INIT, TL_RM_LOAD, TL_TRIANGLES, TL_WAIT
 
@@ -36,8 +38,8 @@ from ..errors import UserError
 from ..output import atomic_write
 from ..stats import SPLIT_KEYS
 
-PS_PER_S = 10 ** 12
-PS_PER_US = 10 ** 6
+PS_PER_S = TICKS_PER_S
+PS_PER_US = TICKS_PER_US
 
 # trace processes, in display order; a new kind of resource picks an
 # order number between (e.g. a setup processor 25, a compositor 45)
@@ -50,9 +52,7 @@ VISA_SLICE = {TL_TRIANGLES: "triangles", TL_WAIT: "wait for data", TL_RM_LOAD: "
 
 
 
-def to_ps(seconds: float) -> int:
-    """A virtual time in seconds as the integer picoseconds it came from."""
-    return int(round(seconds * PS_PER_S))
+to_ps = to_ticks      # a virtual time in seconds as the integer picoseconds it came from
 
 
 def parse_frames(spec: str | None, frames: int) -> range:

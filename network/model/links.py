@@ -48,16 +48,17 @@ from typing import Mapping
 import numpy as np
 from numba import njit
 
+from simtime import HORIZON_TICKS, S_PER_TICK
+
 from ..errors import NetworkConfigError
 from .topology import Topology, split_link
 from .vtime import EventQueue
 
 __all__ = ["NetworkModel", "SimResult"]
 
-TICK = 1e-12  # seconds per tick
+TICK = S_PER_TICK  # seconds per tick (simtime: 1 ps)
 # Times are int64 ticks; a job whose messages could end past 2^62 ticks
 # (4.6e6 s at 1 ps) is refused before any cast, leaving 2x headroom for sums.
-HORIZON_TICKS = 2 ** 62
 
 
 class SimResult:
