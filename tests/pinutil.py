@@ -118,9 +118,10 @@ def us_to_ps(v) -> int:
 
 
 def run(out: Path, *sets, config="mono", frames=1, trace=True, extra=()) -> Out:
-    """`mannavisa run CONFIG --embedded` in this process; its outputs."""
-    cfgp = config if str(config).endswith(".toml") else U.config(config)
-    argv = ["run", str(cfgp), "--out", str(out), "--embedded", "--frames", str(frames),
+    """`mannavisa run CONFIG --embedded` in this process (config None: the
+    defaults); its outputs."""
+    cfgp = [] if config is None else [config if str(config).endswith(".toml") else U.config(config)]
+    argv = ["run", *map(str, cfgp), "--out", str(out), "--embedded", "--frames", str(frames),
             *U.sets(*sets), *(["--trace"] if trace else []), *extra]
     rc = cli.main(argv)
     assert rc == 0, argv
