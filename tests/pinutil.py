@@ -34,14 +34,16 @@ def world(px, py, z, w=W, h=H):
     return ((2.0 * px / w - 1.0) * (w / h) * d, (1.0 - 2.0 * py / h) * d, z)
 
 
-def write_obj(path: Path, tris, normals=None) -> Path:
+def write_obj(path: Path, tris, normals=None, back=()) -> Path:
     """An OBJ of separate triangles given as [(3 world points)], in this
-    order (face i is the i-th triangle), wound to face the eye (+z); each
-    triangle's vertex normal its own (default +z)."""
+    order (face i is the i-th triangle), wound to face the eye (+z), but
+    for the faces listed in `back` (wound away: culled); each triangle's
+    vertex normal its own (default +z)."""
     lines = ["# tests/pinutil.py: hand-placed triangles"]
+    back = set(back)
     for i, t in enumerate(tris):
         p = np.asarray(t, np.float64)
-        if np.cross(p[1] - p[0], p[2] - p[0])[2] < 0:
+        if (np.cross(p[1] - p[0], p[2] - p[0])[2] < 0) != (i in back):
             p = p[[0, 2, 1]]
         lines += [f"v {float(x)!r} {float(y)!r} {float(z)!r}" for x, y, z in p]
     nrm = [(0.0, 0.0, 1.0)] * len(tris) if normals is None else normals
@@ -128,16 +130,18 @@ def run(out: Path, *sets, config="mono", frames=1, trace=True, extra=()) -> Out:
     return Out(out)
 
 
-def write_mesh(path: Path, verts, faces, normal=(0.0, 0.0, 1.0)) -> Path:
+def write_mesh(path: Path, verts, faces, normal=(0.0, 0.0, 1.0), back=()) -> Path:
     """An OBJ of shared vertices (world points) and faces (vertex indices
-    from 0, wound to face +z), every vertex normal `normal`."""
+    from 0, wound to face +z but for the faces listed in `back`), every
+    vertex normal `normal`."""
+    back = set(back)
     lines = ["# tests/pinutil.py: a hand-placed mesh"]
     lines += [f"v {float(x)!r} {float(y)!r} {float(z)!r}" for x, y, z in verts]
     n = np.asarray(normal, np.float64) / np.linalg.norm(normal)
     lines.append(f"vn {float(n[0])!r} {float(n[1])!r} {float(n[2])!r}")
-    for f in faces:
+    for j, f in enumerate(faces):
         p = np.asarray([verts[i] for i in f], np.float64)
-        if np.cross(p[1] - p[0], p[2] - p[0])[2] < 0:
+        if (np.cross(p[1] - p[0], p[2] - p[0])[2] < 0) != (j in back):
             f = (f[0], f[2], f[1])
         lines.append("f " + " ".join(f"{i + 1}//1" for i in f))
     path.write_text("\n".join(lines) + "\n")
