@@ -33,6 +33,8 @@ the unmutated copy: it must pass, or the harness proves nothing.
     python benchmarks/mutants.py                 # all: the table into docs/testing.md
     python benchmarks/mutants.py --out m.csv     # ... and a CSV
     python benchmarks/mutants.py --table-from a.csv b.csv   # the table from runs in parts
+    python benchmarks/mutants.py --only 39,40 --tests test_pin_setup.py --per-test-timeout 120
+                                                 # some test files only, each test time-limited
 
 The full run takes one to two hours of CPU on the 2-core machine.
 """
@@ -77,6 +79,16 @@ FB = ("test_framebuffer.py", "test_reference.py")
 SETUP = ("test_fastpath.py", "test_hardening_props.py", "test_raster.py")
 NET = ("test_network_links.py",)
 WIRE = ("test_network_wire.py", "test_protocol.py", "test_fuzz_inputs.py")
+# issue 27: the new tests that pin each area (tests/test_pin_*.py) first
+DEDICATED = ("test_pin_setup.py", "test_pin_trace.py", "test_architectures.py")
+TILES = ("test_pin_tiles.py", "test_pin_setup.py", "test_architectures.py")
+DEPTH = ("test_pin_depth.py", "test_architectures.py")
+CKPT = ("test_pin_checkpoint.py", "test_checkpoint.py")
+RMPLAN = ("test_pin_scenes.py", "test_scenes.py", "test_checkpoint.py")
+DOOR = ("test_pin_scenes.py", "test_screendoor.py")
+CAMPATH = ("test_pin_scenes.py", "test_scenes.py")
+SIFIFO = ("test_pin_sififo.py", "test_xyz_pipeline.py")
+TRACE = ("test_pin_trace.py", "test_trace.py", "test_architectures.py")
 
 MUTANTS: list[Mutant] = [
     # ---- scanline initializer, PCC
@@ -185,6 +197,109 @@ MUTANTS: list[Mutant] = [
     M("wire", "mannavisa/system/protocol.py",
       "            if b[\"side\"] is None and b[\"n\"] and (paramset.mode_of(ctrl) == MODE_PHONG).any():",
       "            if False:", "phong sets without side data accepted (bug 8 back)", WIRE),
+    # ---- issue 27: the architectures, scenes, checkpoints and traces
+    # dedicated setup processor, MANNA's cost with it
+    M("dedicated", "visa/setupproc.py",
+      "end = np.maximum.accumulate(np.asarray(arrival_ps, np.int64) - before) + c if len(c) else c",
+      "end = np.asarray(arrival_ps, np.int64) + cnt * np.int64(t_set_ps)",
+      "setup server: a batch starts on arrival, never queued behind the one before", DEDICATED),
+    M("dedicated", "visa/setupproc.py", "return max(int(round(1e12 / float(sets_per_s))), 1)",
+      "return max(int(1e12 / float(sets_per_s)), 1)", "time per set truncated instead of rounded to a ps",
+      DEDICATED),
+    M("dedicated", "visa/setupproc.py", "width = 1 if table <= 1 << 8 else 2 if table <= 1 << 16 else 3",
+      "width = 1 if table <= 1 << 8 else 2 if table < 1 << 16 else 3",
+      "triangle record: a 65,536-entry vertex table takes 3-byte indices", DEDICATED),
+    M("dedicated", "visa/setupproc.py",
+      "return 2 * fx.VREC_XY_BYTES + fx.VREC_Z_BYTES + n * fx.VREC_VALUE_BYTES",
+      "return fx.VREC_XY_BYTES + fx.VREC_Z_BYTES + n * fx.VREC_VALUE_BYTES",
+      "vertex record: x and y counted as one field", DEDICATED),
+    M("dedicated", "manna/node.py", "per_vertex = c.transform + (c.vertex_record if self.dedicated else 0.0)",
+      "per_vertex = c.transform", "MANNA cost: the vertex record's cycles not charged", DEDICATED),
+    M("dedicated", "manna/node.py", "per_set = c.tri_record if self.dedicated else c.setup",
+      "per_set = c.setup", "MANNA cost: dedicated still charged MANNA's setup per set", DEDICATED),
+    M("dedicated", "manna/node.py", "runs = 1 + np.bincount(bid[change], minlength=nb)",
+      "runs = np.bincount(bid[change], minlength=nb)",
+      "record bytes: a batch's first object run carries no attribute header", DEDICATED),
+    # tiles
+    M("tiles", "manna/node.py", "(hi[:, 0] >= x0 - 1)", "(hi[:, 0] > x0 - 1)",
+      "overlap: a triangle ending exactly one pixel before a region not sent to it", TILES),
+    M("tiles", "manna/node.py", "(lo[:, 1] <= y1 + 1)", "(lo[:, 1] <= y1)",
+      "overlap: the band below a region left out", TILES),
+    M("tiles", "manna/node.py", "(c.sort if ci in tiled else 0.0)", "(c.sort if ci not in tiled else 0.0)",
+      "MANNA cost: the region sort charged to the views that are not tiled", TILES),
+    # checkpoints
+    M("checkpoint", "mannavisa/system/checkpoint.py",
+      "return self.every > 0 and (f + 1) % self.every == 0 and f + 1 < self.frames",
+      "return self.every > 0 and (f + 1) % self.every == 0 and f + 1 <= self.frames",
+      "a checkpoint after the last frame too", CKPT),
+    M("checkpoint", "mannavisa/system/checkpoint.py",
+      "return self.every > 0 and (f + 1) % self.every == 0 and f + 1 < self.frames",
+      "return self.every > 0 and f % self.every == 0 and f + 1 < self.frames",
+      "checkpoint interval off by one frame", CKPT),
+    M("checkpoint", "visa/zfilter.py",
+      'self.next_segment = as_int(s["next_segment"], "FCM segment") % self.segments',
+      "self.next_segment = 0", "restore: the FCM's next segment to initialise not restored", CKPT),
+    M("checkpoint", "mannavisa/system/checkpoint.py", '"frame": f + 1, "config_sha256"',
+      '"frame": f, "config_sha256"', "checkpoint names the frame it ended as the next one", CKPT),
+    # RM slot planning
+    M("RM plan", "manna/rmplan.py", "double = need <= HALF and (first or self.prev_need <= HALF)",
+      "double = need < HALF and (first or self.prev_need <= HALF)",
+      "exactly half the slots no longer double-buffered", RMPLAN),
+    M("RM plan", "manna/rmplan.py", "double = need <= HALF and (first or self.prev_need <= HALF)",
+      "double = need <= HALF", "double-buffered after a frame that used more than half the slots",
+      RMPLAN),
+    M("RM plan", "manna/rmplan.py", "        if s + k > SLOTS:", "        if s + k >= SLOTS:",
+      "phases: a set filling the last slot opens a new phase", RMPLAN),
+    M("RM plan", "manna/rmplan.py", "            if self.content[slot:slot + k] != want:",
+      "            if True:", "a slot holding the map is loaded again", RMPLAN),
+    # screen door
+    M("screen door", "visa/screendoor.py", "return BAYER4[(y & 3) * 4 + (x & 3)] < lvl",
+      "return BAYER4[(x & 3) * 4 + (y & 3)] < lvl", "mask transposed", DOOR),
+    M("screen door", "visa/screendoor.py", "return (transp * LEVELS + 127) // 255",
+      "return (transp * LEVELS + 128) // 255", "mask level rounds 15.5 - 1/255 up", DOOR),
+    M("screen door", "visa/fast/kernel.py", "if door and screened(door, x, row):",
+      "if door and screened(door, x - x0, row - y0):", "kernel: the mask fixed to the tile, not the screen",
+      DOOR),
+    # camera paths
+    M("camera path", "manna/camerapath.py",
+      "    vel[1:-1] = (vals[2:] - vals[:-2]) / (frames[2:] - frames[:-2])[:, None, None]",
+      "    vel[1:-1] = (vals[2:] - vals[:-2]) / 2.0",
+      "inner key velocity per key step, not per frame (unequal spacing ignored)", CAMPATH),
+    M("camera path", "manna/camerapath.py",
+      "    out[..., 2, :] = np.where(n > 0, lin / np.where(n > 0, n, 1.0), lin)", "    pass",
+      "up follows the Hermite curve of eye and target instead of the normalised line", CAMPATH),
+    # the SI -> PCC FIFO over a frame
+    M("SI FIFO", "visa/renderer.py", "        self.si_ring[:] = 0", "        pass",
+      "a frame starts with the FIFO entries of the frame before", SIFIFO),
+    M("SI FIFO", "visa/renderer.py", "        self.si_state[0] = max(int(self.si_state[0]), self.t)",
+      "        self.si_state[0] = int(self.si_state[0])", "an RM load does not hold the SI's input", SIFIFO),
+    M("SI FIFO", "visa/fast/kernel.py", "        if g > si_t:\n            si_t = g",
+      "        if False:\n            si_t = g", "kernel: the SI starts a batch's spans before it arrives",
+      SIFIFO),
+    # the trace and the split of a frame's time
+    M("trace", "mannavisa/system/trace.py", 'out["manna" if self.manna_end >= self.net_end else "link"] += tail',
+      'out["link" if self.manna_end >= self.net_end else "manna"] += tail',
+      "split: the tail after the VISA given to the wrong resource", TRACE),
+    M("trace", "mannavisa/system/trace.py", '"messages": last - first + 1', '"messages": last - first',
+      "link busy period: one message short", TRACE),
+    M("trace", "mannavisa/system/trace.py", "busy = int((tl[~wait, 2] - tl[~wait, 1]).sum())",
+      "busy = int((tl[:, 2] - tl[:, 1]).sum())", "split: the VISA's waits counted as its busy time", TRACE),
+    M("trace", "mannavisa/system/trace.py", "first = np.nonzero(np.append(True, s[1:] != e[:-1]))[0]",
+      "first = np.nonzero(np.append(True, s[1:] >= e[:-1]))[0]",
+      "link busy periods: grants back to back not merged", TRACE),
+    # in mannavisa/system/run.py (depth compositing, the setup schedule's use):
+    # to be re-anchored when issue 22 moves that code
+    M("depth", "mannavisa/system/run.py", 'lat = to_ps(2 * float(self.cfg["system"]["link_latency"]))',
+      'lat = to_ps(float(self.cfg["system"]["link_latency"]))',
+      "compositing transfer: one link latency instead of two (VISA -> crossbar -> VISA)", DEPTH),
+    M("depth", "mannavisa/system/run.py",
+      "runs = int(np.count_nonzero(m[:, 0])) + int(np.count_nonzero(m[:, 1:] & ~m[:, :-1]))",
+      "runs = int(np.count_nonzero(m[:, 1:] & ~m[:, :-1]))",
+      "compositing runs: a run starting at column 0 not counted", DEPTH),
+    M("depth", "mannavisa/system/run.py", 'start = max(to_ps(chst[c]["end_s"]), free)',
+      'start = to_ps(chst[c]["end_s"])', "compositing: a sender does not wait for the link", DEPTH),
+    M("dedicated", "mannavisa/system/run.py", "arrive[sel] = en_ps * 1e-12", "arrive[sel] = st_ps * 1e-12",
+      "the VISA takes a batch when its setup starts, not when it ends", DEDICATED),
 ]
 
 
@@ -334,10 +449,13 @@ def copy_from_warm(dest: Path, wb: Path, mutant: Mutant | None) -> list[str]:
 HARNESS_TESTS = {"test_mutants_list.py"}
 
 
-def test_order(copy: Path, first=()) -> list[str]:
+def test_order(copy: Path, first=(), only=None) -> list[str]:
+    """The copy's test files, the mutant's likeliest first; only: the
+    file names to run (with the mutant's first files), else all."""
     files = sorted(p.name for p in (copy / "tests").glob("test_*.py") if p.name not in HARNESS_TESTS)
     head = [f for f in first if f in files]
-    return [f"tests/{f}" for f in head + [f for f in files if f not in head]]
+    rest = [f for f in files if f not in head and (only is None or f in only)]
+    return [f"tests/{f}" for f in head + rest]
 
 
 _FAILED = re.compile(r"^(?:FAILED|ERROR) (tests/\S+?)(?: - |$)", re.M)
@@ -369,14 +487,19 @@ def no_verdict(by: str) -> bool:
 _DEADLINE = re.compile(r"hypothesis\.errors\.(DeadlineExceeded|FlakyFailure)")
 
 
-def run_one(idx: int, mutant: Mutant | None, base: Path, timeout: float, wb: Path) -> dict:
+def run_one(idx: int, mutant: Mutant | None, base: Path, timeout: float, wb: Path, only=None,
+            per_test: float | None = None) -> dict:
+    """only: the test files to run (with the mutant's first), else the
+    whole suite; per_test: pytest-timeout's limit per test, s (a hang is
+    then a failure with the test's name)."""
     copy = base / f"m{idx:02d}"
     if copy.exists():
         shutil.rmtree(copy)
     copy_from_warm(copy, wb, mutant)
     env = _env(copy)
     cmd = [sys.executable, "-m", "pytest", "-q", "-x", "-p", "no:cacheprovider",
-           *test_order(copy, mutant.first if mutant else ())]
+           *([f"--timeout={per_test:g}"] if per_test else []),
+           *test_order(copy, mutant.first if mutant else (), only)]
     t0 = time.monotonic()
     # compile what the mutation reaches before the tests, as a developer's
     # tree has it: timing-sensitive tests (signals sent mid-write) then see
@@ -474,6 +597,11 @@ def main(argv=None) -> int:
     ap.add_argument("--only", default="", help="comma-separated mutant numbers (0: the unmutated copy)")
     ap.add_argument("--no-baseline", action="store_true", help="skip row 0, the unmutated copy")
     ap.add_argument("--timeout", type=float, default=1800.0, help="seconds per mutant (default 1800)")
+    ap.add_argument("--tests", default="",
+                    help="comma-separated test file names: run only these (and each mutant's first "
+                         "files) instead of the whole suite")
+    ap.add_argument("--per-test-timeout", type=float, default=None,
+                    help="pytest-timeout's limit per test, s (a hang fails with the test's name)")
     ap.add_argument("--out", help="also write the results as CSV")
     ap.add_argument("--keep", help="directory for the copies and logs (default: a temporary one)")
     ap.add_argument("--warm-base", help="reuse the warmed unmutated tree of an earlier run (DIR/warm-base)")
@@ -559,7 +687,8 @@ def main(argv=None) -> int:
     t0 = time.monotonic()
     rows = []
     for i in ids:
-        r = run_one(i, MUTANTS[i - 1] if i else None, base, args.timeout, wb)
+        only = {Path(t).name for t in args.tests.split(",") if t.strip()} or None
+        r = run_one(i, MUTANTS[i - 1] if i else None, base, args.timeout, wb, only, args.per_test_timeout)
         r["tree"] = head
         rows.append(r)
         print(f"{r['id']:3d} {r['verdict']:8s} {r['wall_s']:7.1f} s  {r['what']}  [{r['by']}]", flush=True)
