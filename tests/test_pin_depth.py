@@ -12,11 +12,15 @@ centres lie inside each rectangle, one run per covered row.
   layer in the corners;
 * each sender's compositing bytes are its pixels x (RGB + 24-bit z) plus
   a header per run, exactly;
-* each compositing transfer, read from trace.json, starts when both its
-  sender and the compositing VISA's link are done, and lasts 2 link
-  latencies + bytes / bandwidth (uncontended); the frame ends a pixel
-  clock after the last one; time_by_resource_s gives the tail to
-  compositing.
+* each compositing transfer crosses the modeled crossbar (issue 22): out
+  of its sender's own link, into the compositing VISA's input link;
+  read from trace.json, it starts when both its sender and the
+  compositing VISA are done, and, by the network model's cut-through
+  rule, enters the receiver's link a latency later or when the previous
+  transfer has left it, and arrives a latency after its last byte: a
+  lone transfer lasts 2 link latencies + bytes / bandwidth; the frame
+  ends a pixel clock after the last arrival; time_by_resource_s gives
+  the tail to compositing.
 """
 from __future__ import annotations
 
@@ -84,22 +88,28 @@ def test_layers_to_the_edges_compose_exactly(tmp_path, layers):
     # the traffic: every other VISA's pixels and runs, to mono.0
     senders = list(range(1, len(layers)))
     nb = {i: COUNT[layers[i]][0] * PIXEL_BYTES + COUNT[layers[i]][1] * RUN_BYTES for i in senders}
-    (link,) = dep.stats["architecture"]["compositing_links"]
-    assert link["name"] == ",".join(f"visa{i}" for i in senders) + "->visa0"
-    assert link["bytes"] == sum(nb.values())
-    # each transfer: after its sender and the link are done, 2 latencies + bytes / bandwidth
+    links = {l["name"]: l["bytes"] for l in dep.stats["architecture"]["compositing_links"]}
+    assert links == {**{f"visa{i}->xbar0": nb[i] for i in senders}, "xbar0->visa0": sum(nb.values())}
+    # each transfer: once its sender and the compositing VISA are done, over
+    # the sender's link (a latency to the switch), then the receiver's link
+    # when free, arriving a latency after its last byte
     end = {int(e["track"].split()[0][4:]): e["t1"] for e in dep.slices("VISA") if e["name"] == "frame 0"}
-    comp = sorted(dep.slices("depth compositing"), key=lambda e: e["t0"])
-    assert [e["track"] for e in comp] == [f"visa{i}->visa0" for i in sorted(senders, key=lambda i: (end[i], i))]
-    free = end[0]
+    comp = sorted(dep.slices("depth compositing"), key=lambda e: (e["t0"], e["track"]))
+    order = sorted(senders, key=lambda i: (max(end[i], end[0]), i))
+    assert [e["track"] for e in comp] == [f"visa{i}->visa0" for i in order]
+    free = 0
     for e in comp:
         i = int(e["track"].split("->")[0][4:])
         assert e["args"] == {"bytes": nb[i], "pixels": COUNT[layers[i]][0]}
-        assert e["t0"] == max(end[i], free)
-        assert e["t1"] - e["t0"] == 2 * LAT_PS + int(round(nb[i] / BW * P.PS))
-        free = e["t1"]
+        assert e["t0"] == max(end[i], end[0])
+        dur = int(round(nb[i] / BW * P.PS))
+        into = max(e["t0"] + LAT_PS, free)
+        assert e["t1"] == into + dur + LAT_PS
+        free = into + dur
+    if len(comp) == 1:
+        assert comp[0]["t1"] - comp[0]["t0"] == 2 * LAT_PS + int(round(nb[senders[0]] / BW * P.PS))
     (fr,) = dep.slices("frames")
-    assert fr["t1"] == free + T_PIX_PS
+    assert fr["t1"] == max(e["t1"] for e in comp) + T_PIX_PS
     split = dep.stats["per_frame"][0]["time_by_resource_s"]
     assert split["compositing"] == pytest.approx((fr["t1"] - max(end.values())) / P.PS, abs=1e-15)
     assert dep.stats["virtual_time_s"][0] == fr["t1"] / P.PS
@@ -111,7 +121,6 @@ def test_an_idle_sender_costs_no_transfer(tmp_path):
     obj = scene(tmp_path, [FAR])
     dep = P.run(tmp_path / "depth", *P.DISPLAY, *P.CAMERA, f"scene.mesh='{obj}'", "system.manna_nodes=2",
                 "system.decomposition=depth", "system.channels=2")
-    (link,) = dep.stats["architecture"]["compositing_links"]
-    assert link["bytes"] == 0
+    assert dep.stats["architecture"]["compositing_links"] == []
     assert dep.slices("depth compositing") == []
     assert dep.stats["per_frame"][0]["time_by_resource_s"]["compositing"] == 0.0
