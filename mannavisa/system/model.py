@@ -78,7 +78,7 @@ class SystemModel:
         self._shared_mesh = mesh is not None
         self.scene = RunScene(cfg, mesh)
         self.mesh = self.scene.mesh
-        self.chans = self.scene.chans           # the views (mono; left, right; ch0..3)
+        self.views = self.scene.chans           # the views (mono; left, right; ch0..3)
         self.names = self.scene.names
         sysc = cfg["system"]
         self.n_nodes = int(sysc["manna_nodes"])
@@ -133,7 +133,7 @@ class SystemModel:
         self.startup_loads = {ci: 0 for ci in range(len(self.units))}
         fs = self.scene.state(0)
         for ci, u in enumerate(self.units):
-            ch = self.chans[u.view]
+            ch = self.views[u.view]
             for ld in fs.plans[ch.name].early:
                 maps, computed = self.scene.maps(ch.name, ld, 0)
                 self.startup_rm_entries += int(maps.size) if computed else 0
@@ -163,7 +163,7 @@ class SystemModel:
         loads = {ci: [] for ci in range(len(self.units))}
         owner: dict = {}
         for ci, u in enumerate(self.units):
-            ch = self.chans[u.view]
+            ch = self.views[u.view]
             for g, which in todo:
                 st = self.scene.state(g)
                 lts = st.chan(ch.name).lightings
@@ -296,7 +296,7 @@ class SystemModel:
         comp, comp_net = {"end_ps": 0, "sends": []}, None
         if self.decomposition == "depth":
             comp, comp_net = compositing_sends(self.units, {c: to_ps(s["end_s"]) for c, s in chst.items()},
-                                               depth, len(self.chans), self.net, net,
+                                               depth, len(self.views), self.net, net,
                                                to_ps(float(self.cfg["visa"]["t_pixel"])))
         # the compositing messages' share of each link it crossed: (bytes, busy s)
         comp_links = {n: (int(comp_net.link_bytes[n]), comp_net.link_busy[n]) for n in comp_net.link_names
@@ -479,7 +479,7 @@ class SystemModel:
                 "link_bytes_per_triangle": (self.pset_bytes / self.psets) if self.psets else None,
                 "decomposition": self.decomposition,
                 "views": list(self.names),
-                "visas_per_view": len(self.units) // len(self.chans),
+                "visas_per_view": len(self.units) // len(self.views),
                 "polygons": int(self.view_sets),
                 "overlap": (self.psets / self.view_sets) if self.view_sets else None,
                 "compositing_links": compose,

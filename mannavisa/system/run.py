@@ -155,7 +155,7 @@ class Run:
         sched = items = None
         # VISA side: decode everything first (all-or-nothing), then render
         if self.rank == 0:
-            parts = [proto.decode_descriptors(d, r, m.n_nodes, len(m.units), len(m.chans))
+            parts = [proto.decode_descriptors(d, r, m.n_nodes, len(m.units), len(m.views))
                      for r, d in enumerate(gathered)]
             msgs = LinkMessages(*(np.concatenate([getattr(p[0], a) for p in parts])
                                   for a in LinkMessages.__dataclass_fields__))
