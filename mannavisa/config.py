@@ -196,6 +196,14 @@ class Prov:
     timing: bool = True
     shown: str | None = None     # the value as the table shows it, if not the number
     applies: tuple = ()          # ((key, value), ...): a what-if's constant enters only then
+    # an assumed constant's prior over lo..hi (studies.bands.Constant.sample):
+    # "uniform", "log-uniform", "triangular" / "log-triangular" (peak at mode,
+    # the stated guess) or "levels" (levels: ((value, weight), ...)); an int
+    # key's integers each weigh the prior's mass within +-0.5 of them
+    prior: str = "uniform"
+    mode: Any = None
+    levels: tuple = ()
+    prior_why: str = ""
 
 
 @dataclass(frozen=True)
@@ -265,7 +273,9 @@ def _i860(work: str, lo: float, hi: float, applies: tuple = ()) -> "Prov":
     return Prov("assumed", work + "; no cycle counts in the paper (estimated at about one flop "
                 "per cycle); lo x0.5: the i860's dual-operation mode (an add and a multiply per "
                 "cycle), hi x2: compiled code's loads, stores and pipeline stalls",
-                "cycles", "MANNA", lo=lo, hi=hi, applies=applies)
+                "cycles", "MANNA", lo=lo, hi=hi, applies=applies, prior="log-triangular",
+                mode=(lo * hi) ** 0.5, prior_why="peaks at the estimate, symmetric in ratio: x0.5 as "
+                "likely as x2")
 
 SCHEMA: dict[str, Key] = {
     "scene.mesh": Key("str", "sphere", _mesh_check, "built-in mesh or .obj/.ply path (a relative path: next to the config file, then in the current directory)"),
@@ -316,7 +326,8 @@ SCHEMA: dict[str, Key] = {
                                     "that frees the image bus while a bank completes its 200 ns cycle; the "
                                     "paper adds the even/odd sequence to raise the write rate, which pays "
                                     "only while controller queues are short.  lo 1: no latch; hi 8: a small "
-                                    "FIFO per controller", "writes", "frame buffer", lo=1, hi=8)),
+                                    "FIFO per controller", "writes", "frame buffer", lo=1, hi=8, prior="triangular", mode=2,
+                                    prior_why="peaks at the stated guess 2 (the least that frees the bus); a small FIFO per controller is possible, so the prior falls linearly to 8")),
     "visa.fcm_bits": Key("int", 8, between(1, 16), "frame counter memory bits per pixel (sec. 5)",
                          prov=Prov("paper", "sec. 5: 'a 8-bit frame counter memory (FCM)'", "bits", "Z-filter")),
     "visa.t_pixel": Key("float", 20e-9, ge(0), "pipeline clock per pixel, s (50 MHz; FCM init of 1/255 of 1280x1024 in ~0.1 ms, sec. 5)",
@@ -332,7 +343,8 @@ SCHEMA: dict[str, Key] = {
                            prov=Prov("assumed", "the PCC loads the next span's x and z from the FIFO while it "
                                      "issues the last pixel of the current one (the span's end, x = x_r - 1, "
                                      "is known a clock ahead): 0.  hi: one clock per span",
-                                     "s", "rendering processor", lo=0.0, hi=20e-9)),
+                                     "s", "rendering processor", lo=0.0, hi=20e-9, prior="triangular", mode=0.0,
+                                     prior_why="peaks at the guess 0 (the span end is known a clock ahead); a whole clock per span is the worst case")),
     "visa.t_triangle": Key("float", 20e-9, ge(0), "SI: swap of the double-buffered initialising registers per parameter set, s",
                            prov=Prov("assumed", "sec. 3: each polygon's parameter set is loaded into the "
                                      "pipelines' initialising registers.  The FIFO of sec. 3.2 balances the "
@@ -340,7 +352,8 @@ SCHEMA: dict[str, Key] = {
                                      "the PCC still works on this one, i.e. the registers are double "
                                      "buffered: one clock (the swap).  hi 6 clocks: the six words the SI "
                                      "reads (x_l, x_r, two edge slopes, z, dz/dy) copied over one bus",
-                                     "s", "rendering processor", lo=20e-9, hi=120e-9)),
+                                     "s", "rendering processor", lo=20e-9, hi=120e-9, prior="triangular", mode=20e-9,
+                                     prior_why="peaks at the guess, one clock (the double-buffered swap the FIFO needs); six clocks, the copy over one bus, is the worst case")),
     "visa.si_clocks_per_scanline": Key("int", 4, between(0, 64), "SI: pipeline clocks per scanline (Algorithm 1's four steps, sec. 3.2)",
                                        prov=Prov("assumed", "sec. 3.2: 'Four computation steps, illustrated by "
                                                  "algorithm 1, are required'.  Step 4 steps the edges for the "
@@ -349,7 +362,8 @@ SCHEMA: dict[str, Key] = {
                                                  "normal initializer in lock step with a NOOP step: one step "
                                                  "per clock, scanlines not overlapped, 4.  lo 1: steps 1-3 "
                                                  "pipelined behind the one-add edge recurrence",
-                                                 "clocks", "rendering processor", lo=1, hi=4)),
+                                                 "clocks", "rendering processor", lo=1, hi=4, prior="triangular", mode=4,
+                                                 prior_why="peaks at the paper's four steps, one per clock; overlapping them is a design the paper does not describe, so fewer clocks weigh less")),
     "visa.si_fifo_depth": Key("int", 16, between(1, 4096), "spans the SI -> PCC FIFO holds (sec. 3.2)",
                               prov=Prov("assumed", "sec. 3.2: 'To achieve a sufficient load balance between "
                                         "the SI and the PCC units a FIFO-buffer is used'; no depth.  Balancing "
@@ -357,7 +371,8 @@ SCHEMA: dict[str, Key] = {
                                         "15-pixel triangle has about 6 scanlines): 16 entries, a 16-word FIFO "
                                         "part or register file.  lo 2: the least that buffers beyond the "
                                         "PCC's input register; hi 256: a 256-word FIFO chip",
-                                        "spans", "rendering processor", lo=2, hi=256)),
+                                        "spans", "rendering processor", lo=2, hi=256, prior="log-uniform",
+                                        prior_why="no depth the paper supports over two orders of magnitude of FIFO parts: every factor of two equally likely")),
     "visa.t_zcompare": Key("float", 20e-9, ge(0), "Z-filter: extra time of a pixel that needs the z-memory comparison (FCM == FC), s",
                            prov=Prov("assumed", "sec. 5: where FCM != FC 'the z-value comparison can be "
                                      "substituted by a much faster comparison of the FC-state with the "
@@ -365,7 +380,8 @@ SCHEMA: dict[str, Key] = {
                                      "and the 24-bit comparison before the write, one more memory cycle: "
                                      "a clock.  lo 0: read-modify-write within the clock.  The paper's rows "
                                      "do not depend on it: on the convex sphere no pixel is drawn twice "
-                                     "(0 comparisons)", "s", "Z-filter", lo=0.0, hi=20e-9)),
+                                     "(0 comparisons)", "s", "Z-filter", lo=0.0, hi=20e-9,
+                                     prior_why="uniform: neither design is the likelier one")),
     "visa.rgb_stages": Key("int", 20, between(0, 256), "RGB pipeline stages (Figure 2): drained once per frame",
                            prov=Prov("paper", "Figure 2: the RGB pipeline's '20 stages'.  No fill per polygon: "
                                      "the FIFO lets scanlines of consecutive polygons follow each other, so "
@@ -395,7 +411,9 @@ SCHEMA: dict[str, Key] = {
                             prov=Prov("assumed", "a what-if: the processor sec. 7 asks for, built to "
                                       "feed VISA at the 2.4 M parameter sets/s the paper says it could "
                                       "take; lo half that, hi twice", "sets/s", "setup processor",
-                                      lo=1.2e6, hi=4.8e6, applies=(("system.setup", "dedicated"),))),
+                                      lo=1.2e6, hi=4.8e6, applies=(("system.setup", "dedicated"),),
+                                      prior="log-triangular", mode=2.4e6,
+                                      prior_why="peaks at the rate it was built for, half as likely as twice")),
     "system.link_bandwidth": Key("float", 50e6, gt(0), "link bandwidth, bytes/s per direction",
                                  prov=Prov("paper", "sec. 2: 'The communication bandwidth per node amounts to "
                                            "2 x 50 Mbytes per second'; one link per node", "B/s", "network")),
@@ -404,7 +422,8 @@ SCHEMA: dict[str, Key] = {
                                          "byte-wide crossbar, route byte, arbitration and acknowledgement, "
                                          "about 50 byte times of 20 ns = 1 us; lo 0.1 us (the route set-up "
                                          "alone), hi 5 us (a set-up driven by node software)", "s", "network",
-                                         lo=0.1e-6, hi=5e-6)),
+                                         lo=0.1e-6, hi=5e-6, prior="log-triangular", mode=1e-6,
+                                         prior_why="peaks at the 1 us estimate, symmetric in ratio over a range of 50x")),
     "system.topology": Key("str", "auto", one_of("auto", "single", "clustered"), "network topology"),
     "system.nodes_per_cluster": Key("int", 10, between(1, 15), "clustered topology: MANNA nodes per cluster crossbar",
                                     prov=Prov("paper", "sec. 2: each cluster's '16x16 crossbar switch ... "
@@ -416,12 +435,14 @@ SCHEMA: dict[str, Key] = {
                                           "partial message on a timer; 50 us, under half the 123 us a full "
                                           "64-set message takes at 50 MB/s, so a slow node's output does not "
                                           "wait behind it; lo 10 us, hi 200 us", "s", "network", lo=10e-6,
-                                          hi=200e-6)),
+                                          hi=200e-6, prior="log-uniform",
+                                          prior_why="software's choice, any factor of two as likely")),
     "system.batch_size": Key("int", 64, between(1, 65536), "parameter sets per message",
                              prov=Prov("assumed", "MANNA's software, not in the paper: 64 x 96 B = 6 KB "
                                        "messages, so a message's 1 us set-up is under 1 % of its 123 us on "
                                        "the link; lo 16 (1.5 KB), hi 256 (24 KB)", "parameter sets",
-                                       "network", lo=16, hi=256)),
+                                       "network", lo=16, hi=256, prior="log-uniform",
+                                       prior_why="software's choice, any factor of two as likely")),
     "system.rm_every_frame": Key("bool", False, None, "recompute the reflectance map every frame"),
     "stereo.eye_separation": Key("float", 0.1, ge(0), "distance between the eyes, world units"),
     "stereo.convergence": Key("float", 3.0, gt(0), "distance of zero parallax, world units"),
@@ -429,7 +450,9 @@ SCHEMA: dict[str, Key] = {
     "manna.clock_hz": Key("float", 50e6, gt(0), "MANNA CPU clock",
                           prov=Prov("assumed", "sec. 2 names the i860XP, not its clock; it was made for 40 and "
                                     "50 MHz, and a machine built as a supercomputer takes the faster part: "
-                                    "50 MHz; lo 40 MHz", "Hz", "MANNA", lo=40e6, hi=50e6)),
+                                    "50 MHz; lo 40 MHz", "Hz", "MANNA", lo=40e6, hi=50e6,
+                                    prior="levels", levels=((40e6, 1), (50e6, 1)),
+                                    prior_why="the two parts the i860XP was sold as, equally weighted")),
     "manna.cpus_per_node": Key("int", 2, between(1, 2), "CPUs per node",
                                prov=Prov("paper", "sec. 2: 'a dual-i860XP processor shared memory "
                                          "architecture', both 'operating totally symmetrical'", "CPUs", "MANNA")),
@@ -521,6 +544,8 @@ def model_constants() -> list[dict]:
                "applies": [list(a) for a in pv.applies]}
         if pv.kind == "assumed":
             row["lo"], row["hi"] = pv.lo, pv.hi
+            row.update(prior=pv.prior, mode=pv.mode, levels=[list(x) for x in pv.levels],
+                       prior_why=pv.prior_why)
         out.append(row)
     return out
 

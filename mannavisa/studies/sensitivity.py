@@ -96,11 +96,14 @@ SUMMARY_DOC = {
     "constants": "the swept assumed constants: key, value (default), lo, hi",
     "figures": "per figure (visa_polygons_per_s, polygons_per_s, paramsets_per_link_s, visa_to_overall): "
                "label, unit, paper (the paper's value; null where it states none), paper_row, baseline, "
-               "band [lo, hi] over every point, moves_most (the constant of the largest one-at-a-time "
+               "band [lo, hi]: the 5-95 % quantiles over the joint samples (null without them), envelope "
+               "[lo, hi]: the range over every point (the corners included), moves_most (the constant of the largest one-at-a-time "
                "swing; null when none moves it), swing, tornado (per constant: its ends, the figure there, "
                "the swing)",
     "claim": "text, threshold (4), holds_at_baseline, joint_samples",
     "claim_share": "the share of joint samples in which the claim holds (null without joint samples)",
+    "claim_share_ci": "its 95 % Wilson score interval [lo, hi] (null without joint samples)",
+    "claim_samples": "the joint samples the share counts (failed ones left out)",
     "points": "points run, failed points included",
     "failed": "points that failed (their rows carry the error)",
     "wall_s": "wall-clock time of the study, s",
@@ -112,12 +115,21 @@ SUMMARY_DOC = {
 #: every one is a timing constant (bands.assumed), which moves when things
 #: happen, never what MANNA computes.
 _SCENES: dict = {}
+#: scenes a worker keeps (study.polygon_aspect has nine levels)
+SCENE_CACHE = 12
+
+
+def scene_sets(sets) -> list[str]:
+    """The --set texts of a point that change the scene itself (the test
+    scene's shape, studies.assumptions): the rest only move time."""
+    return [t for t in sets if t.startswith("scene.")]
 
 
 def _scene(config, overrides):
     key = (config, tuple(overrides))
     if key not in _SCENES:
-        _SCENES.clear()
+        if len(_SCENES) >= SCENE_CACHE:
+            _SCENES.pop(next(iter(_SCENES)))
         drv = FrameDriver(load_config(config, list(overrides)), channels=1, shade=False)
         cf, = drv.frame(0)
         _SCENES[key] = (drv.mesh, cf.out.packed)
@@ -130,17 +142,18 @@ def claim_holds(row: dict) -> bool:
     return row.get("bottleneck") == "link" and row.get("visa_to_overall", 0.0) > CLAIM_FACTOR
 
 
-def point_row(config, overrides, kind, label, sets, frames) -> dict:
+def point_row(config, overrides, kind, label, sets, frames, values=None) -> dict:
     """One point: CONFIG with the point's --set texts, timing only; a
-    result row (never raises: a failure is the row's error)."""
+    result row (never raises: a failure is the row's error).  values: the
+    point's constants (default: read from the --set texts)."""
     row = {"kind": kind, "label": label}
-    row.update(dict(s.split("=", 1) for s in sets))
+    row.update(dict(s.split("=", 1) for s in sets) if values is None else values)
     row.update(csv_fields(None))
     try:
         t0 = time.perf_counter()
         cfg = load_config(config, list(overrides) + list(sets))
         row.update(csv_fields(cfg))
-        mesh, packed = _scene(config, overrides)
+        mesh, packed = _scene(config, list(overrides) + scene_sets(sets))
         o = run_figures(cfg, frames, shade=False, mesh=mesh)
         v = visa_rates(render_packed(cfg, packed))["polygons_per_s"]
         row.update({"polygons_per_s": float(o["polygons_per_s"]), "bottleneck": o["bottleneck"],
@@ -173,7 +186,9 @@ def sensitivity_study(config, out, overrides=(), samples: int = 32, seed: int = 
     """Run every point, write results.csv, the tornado charts and
     summary.json into `out`; returns the summary."""
     base = load_config(config, list(overrides))
-    consts = bands.assumed(only, ranges, cfg=base)
+    # a study assumption that maps onto no config key (study.frame_time)
+    # enters none of these figures
+    consts = [c for c in bands.assumed(only, ranges, cfg=base) if c.set_texts(c.hi)]
     if samples < 0:
         raise UserError(f"--samples: must be >= 0, got {samples}")
     if frames < 1:
@@ -188,7 +203,8 @@ def sensitivity_study(config, out, overrides=(), samples: int = 32, seed: int = 
     t0 = time.perf_counter()
 
     def run(points, desc, pool):
-        args = [(config, list(overrides), k, lab, bands.overrides(p, consts), frames) for k, lab, p in points]
+        args = [(config, list(overrides), k, lab, bands.overrides(p, consts), frames, dict(p))
+                for k, lab, p in points]
         return run_points(point_row, args, jobs, progress, desc=desc, pool=pool,
                           failed=lambda i, e: {"kind": points[i][0], "label": points[i][1], **points[i][2],
                                                "error": f"{type(e).__name__}: {e}"})
@@ -220,18 +236,22 @@ def sensitivity_study(config, out, overrides=(), samples: int = 32, seed: int = 
     figures = {}
     for fig, (label, unit, paper, row, ref) in FIGURES.items():
         lo, hi = bands.band(ok, fig)
+        qlo, qhi = bands.quantile_band([r.get(fig) for r in joint])
         tor = bands.tornado(ok, consts, fig)
         top = tor[0] if tor and tor[0]["swing"] > 0 else None
         figures[fig] = {"label": label, "unit": unit, "paper": paper, "paper_row": row,
                         "baseline": None if baseline is None else baseline.get(fig),
-                        "band": [lo, hi], "moves_most": None if top is None else top["key"],
+                        "band": None if qlo is None else [qlo, qhi], "envelope": [lo, hi],
+                        "moves_most": None if top is None else top["key"],
                         "swing": 0.0 if top is None else top["swing"], "tornado": tor}
         if chart and baseline is not None:
             chart_tornado(out / f"tornado-{fig}.png", label, unit, baseline[fig], tor, (lo, hi), ref,
                           f"{Path(config).name if config else 'defaults'}: {len(ok)} points, "
                           f"band over {len(consts)} assumed constants",
                           fmt_const=lambda key, v: fmt(v, units[key]))
-    share = (sum(claim_holds(r) for r in joint) / len(joint)) if joint else None
+    k_claim = sum(bool(claim_holds(r)) for r in joint)
+    share = (k_claim / len(joint)) if joint else None
+    ci = bands.wilson(k_claim, len(joint))
     bw = float(base["system"]["link_bandwidth"])
     summary = {
         "config": config, "overrides": list(overrides), "frames": frames, "samples": samples, "seed": seed,
@@ -242,7 +262,8 @@ def sensitivity_study(config, out, overrides=(), samples: int = 32, seed: int = 
                           f"takes more than {CLAIM_FACTOR:g} x the overall rate",
                   "holds_at_baseline": None if baseline is None else bool(claim_holds(baseline)),
                   "threshold": CLAIM_FACTOR, "joint_samples": len(joint)},
-        "claim_share": share,
+        "claim_share": share, "claim_share_ci": None if share is None else list(ci),
+        "claim_samples": len(joint),
         "points": len(rows), "failed": len(rows) - len(ok), "wall_s": wall,
         "provenance": provenance(base, config, overrides),
     }
@@ -255,15 +276,17 @@ def format_summary(s: dict) -> str:
     """The lines `study sensitivity` prints."""
     lines = []
     for fig, f in s["figures"].items():
-        lo, hi = f["band"]
+        lo, hi = f["band"] or (None, None)
+        elo, ehi = f["envelope"]
         b = f["baseline"]
-        lines.append(f"{f['label']}: baseline {_fmt(b, f['unit'])}, band {_fmt(lo, f['unit'])} .. "
-                     f"{_fmt(hi, f['unit'])}" + (f", moved most by {f['moves_most']}" if f["moves_most"]
+        lines.append(f"{f['label']}: baseline {_fmt(b, f['unit'])}, band (5-95 %) {_fmt(lo, f['unit'])} .. "
+                     f"{_fmt(hi, f['unit'])}, envelope {_fmt(elo, f['unit'])} .. {_fmt(ehi, f['unit'])}" + (f", moved most by {f['moves_most']}" if f["moves_most"]
                                                   else ", no assumed constant moves it"))
     sh = s["claim_share"]
     lines.append(f"claim ({s['claim']['text']}): holds at the baseline: {s['claim']['holds_at_baseline']}; "
                  f"claim_share {'n/a' if sh is None else f'{sh:.3f}'} of {s['claim']['joint_samples']} "
-                 f"joint samples")
+                 f"joint samples" + ("" if sh is None else
+                                     f" (95 % Wilson {s['claim_share_ci'][0]:.3f} .. {s['claim_share_ci'][1]:.3f})"))
     lines.append(f"{s['points']} point(s), {s['failed']} failed, {s['wall_s']:.1f} s")
     return "\n".join(lines)
 
