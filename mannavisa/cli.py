@@ -155,6 +155,18 @@ def build_parser() -> argparse.ArgumentParser:
                    help="sweep only this assumed constant (repeatable; default: every one)")
     r.add_argument("--range", dest="ranges", action="append", default=[], metavar="SECTION.KEY=LO..HI",
                    help="replace an assumed constant's plausible range (repeatable)")
+    r = ssub.add_parser("validate", help="held-out prediction: calibrate the assumed constants on the other "
+                                         "paper figures, predict each held-out one (docs/validation.md)")
+    r.add_argument("--json", action="store_true", help="print the result as JSON")
+    r.add_argument("--samples", type=int, default=1024, help="joint samples of the priors (default 1024)")
+    r.add_argument("--tolerance", type=float, default=0.2,
+                   help="keep samples whose other figures are within this relative error (default 0.2)")
+    r.add_argument("--seed", type=int, default=0, help="seed of the joint samples (default 0)")
+    r.add_argument("--jobs", type=int, default=2, help="points run in parallel (default 2)")
+    r.add_argument("--prior", dest="priors", action="append", default=[], metavar="SECTION.KEY=KIND",
+                   help="replace a constant's prior: uniform, log-uniform, triangular, log-triangular")
+    r.add_argument("--write-docs", action="store_true",
+                   help="also rewrite the generated table of docs/validation.md")
     return ap
 
 
@@ -499,6 +511,18 @@ def cmd_study_sensitivity(args) -> int:
     return 0
 
 
+def cmd_study_validate(args) -> int:
+    """mannavisa study validate [--json] [--samples N] [--tolerance T] [--seed S]."""
+    from .studies import validate as V
+    s = V.validate_study(samples=args.samples, tolerance=args.tolerance, seed=args.seed, jobs=args.jobs,
+                         priors=args.priors, progress=sys.stderr.isatty())
+    print(json.dumps(s, indent=2) if args.json else V.format_text(s))
+    if args.write_docs:
+        from .docgen import write_validation
+        write_validation(s)
+    return 0
+
+
 def main(argv=None) -> int:
     progress.announce_compiles()
     ap = build_parser()
@@ -522,6 +546,8 @@ def main(argv=None) -> int:
             return cmd_study_constants(args)
         if args.cmd == "study" and args.study == "sensitivity":
             return cmd_study_sensitivity(args)
+        if args.cmd == "study" and args.study == "validate":
+            return cmd_study_validate(args)
     except INPUT_ERRORS as e:
         print(f"mannavisa: error: {user_message(e)}", file=sys.stderr)
         return getattr(e, "exit_code", UserError.exit_code)

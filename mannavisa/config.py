@@ -430,6 +430,10 @@ SCHEMA: dict[str, Key] = {
                                               "interconnects 10 computation units'; its 'remaining six free "
                                               "links' go to six joining crossbars", "nodes", "network")),
     "system.grow_clusters": Key("bool", True, None, "clustered: more nodes per cluster when the VISAs would find no free port (false: an error)"),
+    "system.visa_ports": Key("str", "joining", one_of("joining", "cluster"),
+                             "clustered: the VISAs on free ports of the joining crossbars (sec. 2's 'free crossbar "
+                             "links'), or on cluster ports as computation units (the 160-node reading: "
+                             "configs/manna-paper-160.toml)"),
     "system.batch_timeout": Key("float", 50e-6, gt(0), "a node sends a partial batch this long after its first parameter set, s",
                                 prov=Prov("assumed", "MANNA's software, not in the paper: a node flushes a "
                                           "partial message on a timer; 50 us, under half the 123 us a full "

@@ -2,11 +2,14 @@
 (from config.SCHEMA), the output keys of docs/outputs.md (from stats.py,
 studies/bandwidth.py and studies/sensitivity.py) and the model constants'
 provenance tables of docs/models.md (config.SCHEMA prov and FIXED, via
-studies/constants.py).  Each sits between a BEGIN and an END
+studies/constants.py) and the held-out table of docs/validation.md (written
+by ``mannavisa study validate --write-docs``, which keeps the result it
+renders beside the table; docgen renders the table from it again).  Each sits between a BEGIN and an END
 marker; ``python -m mannavisa.docgen`` rewrites them, ``--check`` exits 1
 when a doc differs from the schema (tests/test_docs.py holds them equal)."""
 from __future__ import annotations
 
+import json
 import re
 import sys
 from pathlib import Path
@@ -57,6 +60,30 @@ def sensitivity_markdown() -> str:
     ])
 
 
+VALIDATION_DOC, VALIDATION_BLOCK = "docs/validation.md", "held-out table"
+_DATA = re.compile(r"<!-- validate data: (\{.*?\}) -->", re.S)
+
+
+def validation_markdown(s: dict) -> str:
+    """The held-out block: the table `study validate` prints and, in a
+    comment, the result it is rendered from."""
+    from .studies import validate
+    return validate.markdown(s) + "\n\n<!-- validate data: " + json.dumps(validate.doc_data(s), sort_keys=True) + " -->"
+
+
+def _validation_from(text: str) -> str:
+    m = _DATA.search(text)
+    if not m:
+        raise ValueError(f"{VALIDATION_DOC}: no validate data (run mannavisa study validate --write-docs)")
+    return validation_markdown(json.loads(m.group(1)))
+
+
+def write_validation(s: dict) -> None:
+    """Rewrite docs/validation.md's held-out block from a validate result."""
+    p = ROOT / VALIDATION_DOC
+    p.write_text(generated(p.read_text(), VALIDATION_BLOCK, validation_markdown(s)))
+
+
 #: doc file -> {block name: generator}
 BLOCKS = {
     "docs/config.md": {"config keys": keys_markdown},
@@ -76,6 +103,8 @@ def generated(text: str, name: str, body: str) -> str:
 
 
 def expected(path: str, text: str) -> str:
+    if path == VALIDATION_DOC:
+        return generated(text, VALIDATION_BLOCK, _validation_from(text))
     for name, fn in BLOCKS[path].items():
         text = generated(text, name, fn())
     return text
@@ -84,7 +113,7 @@ def expected(path: str, text: str) -> str:
 def main(argv=None) -> int:
     check = "--check" in (sys.argv[1:] if argv is None else argv)
     stale = []
-    for rel in BLOCKS:
+    for rel in list(BLOCKS) + [VALIDATION_DOC]:
         p = ROOT / rel
         text = p.read_text()
         new = expected(rel, text)

@@ -198,7 +198,9 @@ def topology_svg(stats: dict, cfg: dict) -> str:
     """The crossbars and links, each directed link coloured by its
     utilisation (two strokes per cable, one per direction)."""
     n_nodes, n_chan = len(stats["manna"]), len(stats["visa"])
-    topo = Topology.build(cfg["system"]["topology"], n_nodes, n_chan)
+    topo = Topology.build(cfg["system"]["topology"], n_nodes, n_chan,
+                          nodes_per_cluster=int(cfg["system"]["nodes_per_cluster"]),
+                          grow=bool(cfg["system"]["grow_clusters"]), visa_ports=cfg["system"]["visa_ports"])
     util = {l["name"]: l["utilization"] for l in stats["links"]}
     near = {sw for n in topo.nodes for sw in topo.neighbours(n)}
     cols = [topo.nodes, sorted((s for s in topo.switches if s in near), key=natural_key),

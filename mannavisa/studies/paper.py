@@ -42,12 +42,19 @@ PAPER_FIGURES = {
     "polygons_per_s": (520e3, "sec. 2", "520 K polygons/s"),      # overall, MANNA -> VISA at 50 MB/s
     "paramsets_per_s": (530e3, "sec. 7", "530,000"),              # "about 530,000 parameter sets per second"
     "visa_max": (2.4e6, "sec. 2, sec. 7", "2.4 M polygons/s of 15 pixels"),
+    "visa_more_than": (2e6, "abstract", "more than 2 M triangles/s"),          # a lower bound
+    "visa_pixels": (40e6, "abstract", "nearly 40 M pixels/s"),                 # at the same polygons
+    # sec. 4: one node updates the RM "in real time": update time / frame time <= 1
+    "rm_realtime": (1.0, "sec. 4", "in MANNA one node does that in real time"),
     "fb_pixels_per_s": (40e6, "sec. 6", "40 M pixels/s"),         # even/odd interleave, 25 ns displacement
     "fcm_init_ms": (0.1, "sec. 5", "about 0.1 ms"),               # Z-filter initialisation per frame
     "rm_speedup_small": (10.0, "sec. 4", "from 0.3 M to about 4 M shaded pixels, S runs from about 10 to 120"),
     "rm_speedup_large": (120.0, "sec. 4", "from 0.3 M to about 4 M shaded pixels, S runs from about 10 to 120"),
     "clusters": (10, "sec. 2", "10 clusters"),
     "crossbars": (16, "sec. 2", "(16 crossbars)"),
+    "nodes": (160, "sec. 2", "The 160-node machine"),
+    "units_per_cluster": (10, "sec. 2", "a crossbar joining 10 nodes"),
+    "joining": (6, "sec. 2", "6 further crossbars"),
 }
 PAPER_POLYGONS_PER_S = PAPER_FIGURES["polygons_per_s"][0]
 PAPER_PARAMSETS_PER_S = PAPER_FIGURES["paramsets_per_s"][0]
@@ -169,20 +176,39 @@ def triangle_fates(run_obj) -> dict:
 #  overall: configs/mono.toml (1280x1024, 8 nodes, 50 MB/s) with 14-pixel
 #     triangles so >= 40 K are visible, 2 frames.
 MONO_SETS = ["scene.polygon_pixels=14"]
-#  RM speed-up: the default sphere, every frame a new map (rm_every_frame),
-#     seen from 3.97 units on 1280x1024 (Np ~ 0.325 M shaded pixels: the
-#     paper's "0.3 M -> ~10"; exactly 0.30 M would give S = 9.26) and from
-#     2.4 units on a 2560x2048 display (Np ~ 3.89 M = 120 x 32,400; 1280x1024
-#     holds only 1.31 M pixels and a convex sphere has no overdraw).
+#  RM speed-up: every frame a new map (rm_every_frame), on 1280x1024, the
+#     display VISA's image memory holds (16 MB, two halves of 2 M 32-bit
+#     pixels, sec. 6).  Np counts the pixels the shader shades: with the
+#     paper's order (shading beside the Z-filter, sec. 3.3; SHADE_HIDDEN)
+#     every pixel the PCC generates, hidden ones too.  0.3 M: the default
+#     sphere seen from 3.97 units (Np ~ 0.325 M, no overdraw: exactly 0.30 M
+#     would give S = 9.26).  ~4 M: three nested spheres, each covering the
+#     screen, seen from outside, drawn front to back (depth complexity 3:
+#     1.31 M pixels pass the Z-filter, 2.6 M fail it: Np ~ 3 x 1.31 M = 3.9 M
+#     = 120 x 32,400); "Np depends on the object's complexity" (sec. 4).
 #     Larger triangles than 15 px keep them quick; S does not depend on it.
 RM_SMALL_SETS = ["camera.eye=[0,0,3.97]", "scene.polygon_pixels=60", "system.rm_every_frame=true"]
-RM_LARGE_SETS = ["camera.eye=[0,0,2.4]", "display.width=2560", "display.height=2048",
-                 "scene.polygon_pixels=200", "system.rm_every_frame=true"]
+#: radii of the nested spheres, eye at 2: each covers the screen; drawn front
+#: to back, so the inner two fail the z test (hidden pixels)
+RM_LAYERS = (1.45, 1.3, 1.15)
+RM_LARGE_SETS = ["scene.objects=[" + ",".join(
+    "{mesh='sphere', transform=[[%g,0,0,0],[0,%g,0,0],[0,0,%g,0],[0,0,0,1]]}" % (r, r, r) for r in RM_LAYERS)
+    + "]", "camera.eye=[0,0,2]", "scene.polygon_pixels=400", "system.rm_every_frame=true"]
+#: the model choice of sec. 3.3's order: the shader runs beside the Z-filter,
+#: so it shades every generated pixel, hidden ones too (False: only the
+#: visible ones, as a shader after the Z-filter would).  Neither the
+#: pipeline's timing (one pixel per clock in both pipelines) nor an image
+#: depends on it: it decides what S's Np counts.
+SHADE_HIDDEN = True
+#: VISA's image storage (sec. 6: 16 MB), double buffered, 32-bit pixels
+IMAGE_STORAGE_BYTES, PIXEL_BYTES = 16 << 20, 4
 #  frame-buffer bandwidth: the sphere close up (eye at 1.6 fills the whole
 #     640x512 screen) in ~5000-pixel triangles.
 FB_LARGE_SETS = ["camera.eye=[0,0,1.6]", "scene.polygon_pixels=5000",
                  "display.width=640", "display.height=512"]
-#  the paper's machine: configs/manna-paper.toml (100 nodes, 16 crossbars) on
+#  the paper's machine, both readings: configs/manna-paper-100.toml (100
+#     nodes, 16 crossbars) and configs/manna-paper-160.toml (156 nodes + 4
+#     VISA, 22 crossbars), on
 #     a ring around the viewer: the eye at the centre of the built-in torus
 #     (R = 1, r = 0.35, about the up axis), whose inner wall faces the eye in
 #     every horizontal direction, so 1, 2 and 4 channels (mono, stereo,
@@ -257,14 +283,24 @@ def measure_visa(sets=(), config=None) -> dict:
     return out
 
 
-def measure_rm(sets) -> dict:
+def shaded_pixels(st: dict, shade_hidden: bool = SHADE_HIDDEN) -> int:
+    """Np: the pixels the shader shades in a frame (SHADE_HIDDEN)."""
+    return int(st["pixels_generated"] if shade_hidden else st["pixels_written"])
+
+
+def measure_rm(sets, shade_hidden: bool = SHADE_HIDDEN) -> dict:
     cfg = _cfg(None, list(sets))
     st, fields, gst, vr = render_once(cfg)
     ne = int(st["rm_entries_computed"])
     needed = lazy_rm_entries(st, st["coloured"])
     maps = 3 if st["coloured"] else 1
-    return {"np": int(st["pixels_written"]), "ne": ne, "S": st["pixels_written"] / ne if ne else math.nan,
-            "ne_lazy": needed, "S_lazy": st["pixels_written"] / needed if needed else math.nan,
+    npx = shaded_pixels(st, shade_hidden)
+    w, h = int(cfg["display"]["width"]), int(cfg["display"]["height"])
+    return {"np": npx, "np_visible": int(st["pixels_written"]), "np_generated": int(st["pixels_generated"]),
+            "ne": ne, "S": npx / ne if ne else math.nan,
+            "S_visible": st["pixels_written"] / ne if ne else math.nan,
+            "image_bytes": 2 * w * h * PIXEL_BYTES,
+            "ne_lazy": needed, "S_lazy": npx / needed if needed else math.nan,
             "rm_link_bytes": ne * RM_WORD + maps * RM_HEADER,
             # a sparse map travels as a presence bit per cell + the addressed entries
             "rm_link_bytes_lazy": needed * RM_WORD + maps * (RM_HEADER + math.ceil(
@@ -276,10 +312,65 @@ def machine_topology(config: str) -> Topology:
     """The crossbar network a machine config builds (as system.run does)."""
     s = _cfg(str(_configs_dir() / config), [])["system"]
     return Topology.build(s["topology"], int(s["manna_nodes"]), int(s["channels"]),
-                          nodes_per_cluster=int(s["nodes_per_cluster"]), grow=bool(s["grow_clusters"]))
+                          nodes_per_cluster=int(s["nodes_per_cluster"]), grow=bool(s["grow_clusters"]),
+                          visa_ports=s["visa_ports"])
 
 
-def measure_machine(channels: int, frames: int = 2, sets=RING_SETS, config="manna-paper.toml") -> dict:
+#: the two readings of sec. 2's machine: which figures each config is built
+#: from (calibrations) and which follow from those by arithmetic
+#: (consistency checks: the words the reading breaks show as a ratio != 1)
+READINGS = {
+    "100": {"config": "manna-paper-100.toml",
+            "built_from": ("clusters", "units_per_cluster", "joining"),
+            "honours": "'10 clusters', '10 computation units' each, 'six free links' to 'six additional' "
+                       "crossbars, the VISAs on 'free crossbar links'",
+            "breaks": "'160 nodes' (10 x 10 = 100)"},
+    "160": {"config": "manna-paper-160.toml",
+            "built_from": ("nodes", "units_per_cluster", "joining"),
+            "honours": "'160 nodes' (156 MANNA nodes + 4 VISA as computation units), '10 computation "
+                       "units' each, 'six free links' to 'six additional' crossbars (all 96 ports used)",
+            "breaks": "'10 clusters' (160 / 10 = 16) and the VISAs on 'free crossbar links' (none is free)"},
+}
+
+
+def machine_figures(topo: Topology) -> dict:
+    """The machine's counts the paper states: computation units (nodes and
+    VISAs on cluster ports), clusters, units per cluster, joining and all
+    crossbars."""
+    on_cluster = [v for v in topo.visas if topo.neighbours(v)[0] in topo.clusters]
+    return {"nodes": len(topo.nodes) + len(on_cluster), "clusters": len(topo.clusters),
+            "units_per_cluster": topo.nodes_per_cluster, "joining": len(topo.joining),
+            "crossbars": len(topo.switches),
+            "free_joining_ports": sum(topo.ports - len(topo.neighbours(j)) for j in topo.joining)}
+
+
+def machine_rows(reading: str, topo: Topology) -> list[dict]:
+    """The rows of one reading: a calibration for each figure its config
+    is built from, a consistency check for each that follows."""
+    rd = READINGS[reading]
+    f = machine_figures(topo)
+    cfgname = f"configs/{rd['config']}"
+    labels = {"nodes": ("computation units (nodes + VISAs on cluster ports)", "units"),
+              "clusters": ("cluster crossbars", "crossbars"),
+              "units_per_cluster": ("computation units per cluster", "units"),
+              "joining": ("joining crossbars", "crossbars"), "crossbars": ("crossbars in all", "crossbars")}
+    arith = {"nodes": "clusters x units per cluster", "clusters": "computation units / units per cluster",
+             "crossbars": "clusters + joining crossbars"}
+    out = []
+    for k, (label, unit) in labels.items():
+        name = f"{reading}-node reading: {label}"
+        note = f"{topo.describe()}; {f['free_joining_ports']} free ports left on the joining crossbars"
+        if k in rd["built_from"]:
+            out.append(_row(name, f[k], k, unit, note, role="calibration",
+                            calibrated=f"{cfgname}: built from the paper's words (honours {rd['honours']}; "
+                                       f"breaks {rd['breaks']})"))
+        else:
+            out.append(_row(name, f[k], k, unit, note, role="consistency",
+                            follows=f"{cfgname}'s layout by arithmetic ({arith[k]})"))
+    return out
+
+
+def measure_machine(channels: int, frames: int = 2, sets=RING_SETS, config="manna-paper-100.toml") -> dict:
     cfg = _cfg(str(_configs_dir() / config),
                list(sets) + [f"system.output={OUTPUTS[channels]}", f"system.channels={channels}"])
     stats, r = _run(cfg, frames)
@@ -291,41 +382,90 @@ def measure_machine(channels: int, frames: int = 2, sets=RING_SETS, config="mann
 
 # --- bands of the predictions ------------------------------------------------------
 
-def visa_band(sets, packed) -> tuple:
-    """The 15-px VISA figure over the rendering processor's assumed
-    constants (baseline, one-at-a-time ends, the two corners), re-rendering
-    the frame's parameter sets timing-only; returns (lo, hi, constants)."""
-    consts = [c for c in bands.assumed() if c.key.startswith(VISA_STAGE)]
+#: joint samples behind each prediction's band in `study paper` (`study
+#: validate` and `study sensitivity` take --samples)
+PAPER_SAMPLES, PAPER_SEED = 256, 0
+#: the study assumptions the VISA-alone figures depend on (besides visa.*)
+VISA_ASSUMPTIONS = ("study.polygon_aspect", "study.fcm_display")
+#: the constants one node's RM update time depends on
+RM_STAGE = ("manna.clock_hz", "manna.cycles_rm_entry", "manna.cycles_rm_light", "study.frame_time")
+
+
+def _scene_sets(sets):
+    return [t for t in sets if t.startswith("scene.")]
+
+
+class VisaPoints:
+    """The 15-px VISA alone at points of the rendering processor's assumed
+    constants and the study's (the test polygons' shape, the display
+    behind t_pixel), timing only, in this process: one set-up per
+    scene, then the frame's parameter sets re-rendered."""
+
+    def __init__(self, sets=()):
+        self.sets = list(sets)
+        self.consts = [c for c in bands.assumed() if c.key.startswith(VISA_STAGE) or c.key in VISA_ASSUMPTIONS]
+        self._packed = {}
+
+    def __call__(self, point: dict) -> dict:
+        over = bands.overrides(point, self.consts)
+        scene = tuple(_scene_sets(over))
+        if scene not in self._packed:
+            cfg = _cfg(None, self.sets + list(scene))
+            st, fields, _, _ = render_once(cfg)
+            self._packed[scene] = paramset.pack(fields, cfg["visa"]["paramset_layout"])
+        return visa_rates(render_packed(_cfg(None, self.sets + over), self._packed[scene]))
+
+
+def rm_update(values: dict) -> dict:
+    """One node's RM update (manna.costmodel: 32,400 entries, one light,
+    both CPUs) and its share of a frame time (study.frame_time)."""
+    from manna.costmodel import MannaCost
+    from .assumptions import ASSUMPTIONS
+    cfg = _cfg(None, [f"{k}={v!r}" for k, v in values.items() if k.startswith("manna.")])
+    t = MannaCost(cfg).rm_seconds(PAPER_RM_ENTRIES, 1)
+    ft = values.get("study.frame_time", ASSUMPTIONS["study.frame_time"].value)
+    return {"rm_update_s": t, "frame_time_s": ft, "rm_update_frames": t / ft}
+
+
+def sampled(consts, evaluate, figures, n=PAPER_SAMPLES, seed=PAPER_SEED) -> dict:
+    """Per figure: the values at n joint samples of the priors and the
+    corner envelope (baseline, one-at-a-time ends, the two corners):
+    {figure: {"samples": [...], "band": (5 %, 95 %), "envelope": (lo, hi)}}."""
+    memo = {}
 
     def ev(point):
-        cfg = _cfg(None, list(sets) + bands.overrides(point, consts))
-        return visa_rates(render_packed(cfg, packed))["polygons_per_s"]
-    lo, hi = bands.sequential_band(consts, "polygons_per_s", ev)
-    return lo, hi, consts
+        key = tuple(sorted(point.items()))
+        if key not in memo:
+            memo[key] = evaluate(point)
+        return memo[key]
+    joint = [ev(p) for _, _, p in bands.joint_points(consts, n, seed)]
+    rows = [{"kind": k, "label": lab, **ev(p)} for k, lab, p in [bands.baseline_point()] + bands.oat_points(consts)]
+    out = {}
+    for f in figures:
+        corner = [{f: ev(p)[f]} for _, _, p in bands.corner_points(consts, rows, f)]
+        vals = [r[f] for r in joint]
+        out[f] = {"samples": vals, "band": bands.quantile_band(vals), "envelope": bands.band(rows + corner + joint, f)}
+    return out
 
 
-def link_band(config, sets, frames) -> tuple:
-    """Parameter sets per link-busy second over the network's and the
-    nodes' batching assumed constants; returns (lo, hi, constants)."""
-    consts = [c for c in bands.assumed() if c.key.startswith(LINK_STAGE)]
-    mesh = None
-
-    def ev(point):
-        nonlocal mesh
-        cfg = _cfg(config, list(sets) + bands.overrides(point, consts))
-        o = run_figures(cfg, frames, shade=False, mesh=mesh)
-        mesh = o["run"].mesh
-        return o["paramsets_per_link_s"]
-    lo, hi = bands.sequential_band(consts, "paramsets_per_link_s", ev)
-    return lo, hi, consts
+def _swept(consts) -> str:
+    return ", ".join(c.key.split(".", 1)[1] for c in consts)
 
 
-def _row(name, emulator, paper, unit, note="", role=None, calibrated=None, band=None):
+ROLES = ("calibration", "prediction", "consistency")
+
+
+def _row(name, emulator, paper, unit, note="", role=None, calibrated=None, band=None, follows=None,
+         envelope=None, samples=None, share=None):
     """One table row.  paper: None or the name of the figure in
     PAPER_FIGURES (the paper states it; anything else is a ValueError).  A
     row with a paper value has a role: "calibration" (`calibrated`: the
-    constant set from this figure, and how) or "prediction" (`band`: (lo,
-    hi) over the assumed constants' ranges)."""
+    constant set from this figure, and how), "prediction" (`band`: the 5-95
+    % quantiles (lo < hi) of the figure over `samples` joint samples of the
+    priors, `envelope`: the corners' range beside it; share: (k, n) of the
+    samples in which a bound the paper states holds) or "consistency" (a
+    figure that follows from a calibration by arithmetic: `follows` names
+    the calibration row, no band)."""
     if emulator is not None:
         emulator = float(emulator) if not isinstance(emulator, int) else emulator
         if isinstance(emulator, float) and not math.isfinite(emulator):
@@ -341,31 +481,40 @@ def _row(name, emulator, paper, unit, note="", role=None, calibrated=None, band=
     r = {"name": name, "emulator": emulator, "paper": paper, "ratio": ratio, "unit": unit, "note": note}
     if paper is not None:
         r["paper_source"] = source
-        if role not in ("calibration", "prediction"):
-            raise ValueError(f"{name}: a row with a paper value needs a role")
+        if role not in ROLES:
+            raise ValueError(f"{name}: a row with a paper value needs a role ({', '.join(ROLES)})")
         r["role"] = role
         if role == "calibration":
             if not calibrated:
                 raise ValueError(f"{name}: a calibration names the constant set from it")
             r["calibrated"] = calibrated
+        elif role == "consistency":
+            if not follows or band is not None:
+                raise ValueError(f"{name}: a consistency check names the calibration it follows from "
+                                 "and has no band")
+            r["follows"] = follows
         else:
-            if band is None or not band[0] <= band[1]:
-                raise ValueError(f"{name}: a prediction needs its band (lo <= hi), got {band!r}")
+            if band is None or band[0] is None or not band[0] < band[1]:
+                raise ValueError(f"{name}: a prediction needs its band (lo < hi), got {band!r}")
             r["band_lo"], r["band_hi"] = (float(band[0]), float(band[1]))
+            if envelope is not None:
+                r["envelope_lo"], r["envelope_hi"] = (float(envelope[0]), float(envelope[1]))
+            if samples is not None:
+                r["samples"] = int(samples)
+            if share is not None:
+                k, n = share
+                r["holds"], r["holds_share"] = int(k), k / n
+                r["holds_ci"] = list(bands.wilson(int(k), int(n)))
     elif role is not None:
         raise ValueError(f"{name}: a row without a paper value has no role")
     return r
-
-
-def _swept(consts) -> str:
-    return ", ".join(c.key.split(".", 1)[1] for c in consts)
 
 
 def paper_rows(progress: bool = False) -> list[dict]:
     """Every row of `study paper`, measured now by running the models."""
     bar = None
     if progress:
-        bar = tqdm(total=11, desc="study paper", unit="run", leave=False)
+        bar = tqdm(total=13, desc="study paper", unit="run", leave=False)
 
     def tick(what):
         if bar is not None:
@@ -376,8 +525,6 @@ def paper_rows(progress: bool = False) -> list[dict]:
     # 1. overall throughput at 50 MB/s
     o = measure_overall()
     tick("overall")
-    lb_lo, lb_hi, lconsts = link_band(str(_configs_dir() / "mono.toml"), MONO_SETS, o["frames"])
-    tick("link band")
     rows.append(_row("overall throughput, 8 MANNA nodes -> 1 VISA at 50 MB/s", o["polygons_per_s"],
                      "polygons_per_s", "polygons/s",
                      f"configs/mono.toml, sphere 14 px, {o['parameter_sets_per_frame']:.0f} parameter sets/frame, "
@@ -386,21 +533,48 @@ def paper_rows(progress: bool = False) -> list[dict]:
                      calibrated="visa.paramset_layout: 96-byte parameter set = 50 MB/s / 520 K (sec. 2)"))
     rows.append(_row("parameter sets MANNA transfers per second", o["paramsets_per_link_s"],
                      "paramsets_per_s", "parameter sets/s",
-                     f"parameter sets / busy time of {o['link']} (96-byte parameter sets, calibrated on "
-                     f"the 520 K: the paper's two figures imply 96.2 and 94.3 bytes); band over "
-                     f"{_swept(lconsts)}", role="prediction", band=(lb_lo, lb_hi)))
+                     f"parameter sets / busy time of {o['link']}: link busy = bytes / bandwidth, so this "
+                     f"is 50 MB/s / 96 B restated (the paper's two figures imply 96.2 and 94.3 bytes)",
+                     role="consistency", follows="overall throughput (the 96-byte parameter set "
+                                                 "calibrated on the 520 K)"))
     # 2. VISA maximum
     v = measure_visa()
     tick("visa")
-    vb_lo, vb_hi, vconsts = visa_band([], v["packed"])
+    vp_ = VisaPoints()
+    vb = sampled(vp_.consts, vp_, ("polygons_per_s", "pixels_per_s"))
     tick("visa band")
     vst = v["stats"]
+    nvs = len(vb["polygons_per_s"]["samples"])
+    swept = f"band: 5-95 % of {nvs} joint samples of the priors of {_swept(vp_.consts)}"
     rows.append(_row("VISA maximum, 15-pixel polygons", v["polygons_per_s"], "visa_max", "polygons/s",
                      f"default sphere 15 px 1280x1024, {vst['parameter_sets']} parameter sets, "
                      f"{vst['scanlines'] / vst['parameter_sets']:.2f} scanlines and "
                      f"{vst['pixels_generated'] / vst['parameter_sets']:.2f} pixels each / VISA time "
-                     f"{v['visa_time_s'] * 1e3:.3f} ms (FCM init and drain excluded); band over "
-                     f"{_swept(vconsts)}", role="prediction", band=(vb_lo, vb_hi)))
+                     f"{v['visa_time_s'] * 1e3:.3f} ms (FCM init and drain excluded); {swept}",
+                     role="prediction", band=vb["polygons_per_s"]["band"],
+                     envelope=vb["polygons_per_s"]["envelope"], samples=nvs))
+    more = sum(x > PAPER_FIGURES["visa_more_than"][0] for x in vb["polygons_per_s"]["samples"])
+    rows.append(_row("VISA 15-pixel polygons: more than 2 M (abstract)", v["polygons_per_s"], "visa_more_than",
+                     "polygons/s", f"the same measurement against the abstract's lower bound; holds in "
+                     f"{more} of {nvs} samples", role="prediction", band=vb["polygons_per_s"]["band"],
+                     envelope=vb["polygons_per_s"]["envelope"], samples=nvs, share=(more, nvs)))
+    rows.append(_row("VISA pixel rate at the same 15-pixel polygons (abstract)", v["pixels_per_s"],
+                     "visa_pixels", "pixels/s",
+                     f"{vst['pixels_written']} pixels written / the same VISA time; the abstract's 'nearly 40 M' "
+                     f"with 'more than 2 M' polygons (2.4 M x 15 px = 36 M); {swept}", role="prediction",
+                     band=vb["pixels_per_s"]["band"], envelope=vb["pixels_per_s"]["envelope"], samples=nvs))
+    # one node's RM update against a frame time (sec. 4: "in real time")
+    rm_consts = [c for c in bands.assumed() if c.key in RM_STAGE]
+    rb = sampled(rm_consts, lambda p: rm_update(p), ("rm_update_frames",))["rm_update_frames"]
+    r0 = rm_update({})
+    ok = sum(x <= 1 for x in rb["samples"])
+    rows.append(_row("one node's RM update / frame time (sec. 4: 'in real time')", r0["rm_update_frames"],
+                     "rm_realtime", "frames",
+                     f"manna.costmodel: 32,400 entries x (cycles_rm_entry + cycles_rm_light) / (2 CPUs x "
+                     f"clock) = {r0['rm_update_s'] * 1e3:.1f} ms against a {r0['frame_time_s'] * 1e3:.0f} ms "
+                     f"frame (study.frame_time); in real time (<= 1) in {ok} of {len(rb['samples'])} samples "
+                     f"of the priors of {_swept(rm_consts)}", role="prediction", band=rb["band"],
+                     envelope=rb["envelope"], samples=len(rb["samples"]), share=(ok, len(rb["samples"]))))
     # the SI and its FIFO (sec. 3.2): what the model makes of them
     cfg0 = v["cfg"]
     for label, sets in (("the SI free (si_clocks_per_scanline = 0)", ["visa.si_clocks_per_scanline=0"]),
@@ -436,8 +610,9 @@ def paper_rows(progress: bool = False) -> list[dict]:
     preload = npix * float(cfg0["visa"]["t_pixel"])
     rows.append(_row("Z-filter init per frame, 8-bit FCM, 1280x1024", fcm * 1e3, "fcm_init_ms", "ms",
                      f"{vst['fcm_init_entries']} FCM entries (1/255 of the frame) at 20 ns",
-                     role="calibration", calibrated="visa.t_pixel: 20 ns, derived from this 0.1 ms "
-                                                    "(0.1 ms / 5,140 entries = 19.5 ns)"))
+                     role="calibration", calibrated="visa.t_pixel: 20 ns, derived from this 0.1 ms on the "
+                                                    "assumed 1280x1024 (study.fcm_display; 0.1 ms / 5,140 "
+                                                    "entries = 19.5 ns, rounded to a 50 MHz clock)"))
     rows.append(_row("preloading the 24-bit z-memory instead", preload * 1e3, None, "ms",
                      f"{npix} words at the same 20 ns write rate"))
     rows.append(_row("z-memory preload / FCM init", preload / fcm if fcm else math.nan, None, "x", ""))
@@ -446,13 +621,19 @@ def paper_rows(progress: bool = False) -> list[dict]:
     tick("RM small")
     rl = measure_rm(RM_LARGE_SETS)
     tick("RM large")
-    for m, paper, what, sets in ((rs, "rm_speedup_small", "0.3 M", RM_SMALL_SETS),
-                                 (rl, "rm_speedup_large", "~4 M", RM_LARGE_SETS)):
+    for m, paper, what, how in ((rs, "rm_speedup_small", "0.3 M", "the sphere's camera distance (eye at 3.97)"),
+                                (rl, "rm_speedup_large", "~4 M", f"{len(RM_LAYERS)} nested spheres, each "
+                                                                  "covering the screen (depth complexity)")):
         rows.append(_row(f"RM speed-up S = Np/NE, {what} shaded pixels", m["S"], paper, "",
-                         f"Np = {m['np']} pixels shaded ({m['display']} sphere), NE = {m['ne']} entries computed",
+                         f"Np = {m['np']} pixels shaded on {m['display']} ({m['np_visible']} visible, "
+                         f"{m['np_generated'] - m['np_visible']} hidden: the shader runs beside the Z-filter, "
+                         f"sec. 3.3), NE = {m['ne']} entries computed; image memory {m['image_bytes'] / 2**20:.1f} "
+                         f"of 16 MB (two 32-bit buffers, sec. 6)",
                          role="calibration",
-                         calibrated=f"the scene ({' '.join(s for s in sets if 'camera' in s or 'display' in s)}): "
-                                    f"the camera distance was chosen for Np = {PAPER_FIGURES[paper][0]:g} x 32,400 pixels"))
+                         calibrated=f"the scene: {how}, chosen for Np = {PAPER_FIGURES[paper][0]:g} x 32,400 pixels"))
+    rows.append(_row("RM speed-up, ~4 M scene, shading only visible pixels", rl["S_visible"], None, "",
+                     "the other model choice (a shader after the Z-filter, SHADE_HIDDEN = False): a 1280x1024 "
+                     "frame has at most 1.31 M visible pixels, S <= 40; the paper's 120 needs the hidden ones"))
     for m, what in ((rs, "0.3 M"), (rl, "~4 M")):
         rows.append(_row(f"lazy RM: entries the frame addresses, {what} px", m["ne_lazy"], None, "entries",
                          f"of {m['ne']} in a full map: the cells the frame's {m['np']} pixels read "
@@ -460,42 +641,30 @@ def paper_rows(progress: bool = False) -> list[dict]:
         rows.append(_row(f"lazy RM: S = Np/NE_addressed, {what} px", m["S_lazy"], None, "",
                          f"RM link traffic {m['rm_link_bytes_lazy']} instead of {m['rm_link_bytes']} bytes/frame "
                          f"(addressed entries only: a presence bit per cell + 2 B per entry)"))
-    # 6. the paper's machine (configs/manna-paper.toml) and the larger variant
-    topo = machine_topology("manna-paper.toml")
-    built = "configs/manna-paper.toml: system.manna_nodes = 100, system.nodes_per_cluster = 10"
-    rows.append(_row("paper's machine: cluster crossbars", len(topo.clusters), "clusters", "crossbars",
-                     f"{topo.describe()}", role="calibration",
-                     calibrated=f"{built} (sec. 2's description: 10 clusters of 10 nodes, each cluster's "
-                                f"6 free links to 6 joining crossbars)"))
-    rows.append(_row("paper's machine: crossbars in all", len(topo.switches), "crossbars", "crossbars",
-                     f"{len(topo.joining)} joining crossbars with "
-                     f"{sum(topo.ports - len(topo.neighbours(j)) for j in topo.joining)} free ports left "
-                     f"after the VISAs", role="calibration", calibrated=built))
-    t160 = machine_topology("manna-160.toml")
-    rows.append(_row("160 nodes (extrapolated wiring): cluster crossbars", len(t160.clusters), None, "crossbars",
-                     f"configs/manna-160.toml: {t160.describe()} (at 10 per cluster, 16 clusters would "
-                     f"fill every port of the joining crossbars, leaving none for a VISA)"))
-    rows.append(_row("160 nodes (extrapolated wiring): crossbars in all", len(t160.switches), None, "crossbars",
-                     "configs/manna-160.toml"))
+    # 6. the paper's machine, both readings of sec. 2
     runs = {}
-    for c in (1, 2, 4):
-        runs[c] = measure_machine(c)
-        tick(f"paper's machine, {c} VISA")
-    for c in (1, 2, 4):
-        m = runs[c]
-        rows.append(_row(f"paper's machine -> {c} VISA ({OUTPUTS[c]}) aggregate", m["polygons_per_s"],
-                         None, "polygons/s",
-                         f"100 nodes, torus ring around the eye, {sum(m['per_channel'].values())} parameter "
-                         f"sets/frame ({', '.join(str(x) for x in m['per_channel'].values())}); bottleneck "
-                         f"{m['bottleneck']}, link {m['utilization']['link']:.0%}, "
-                         f"manna {m['utilization']['manna']:.0%} (the paper states no figure: only that "
-                         f"up to four VISA attach easily)"))
+    for reading in READINGS:
+        topo = machine_topology(READINGS[reading]["config"])
+        rows += machine_rows(reading, topo)
+        for c in (1, 2, 4):
+            runs[reading, c] = measure_machine(c, config=READINGS[reading]["config"])
+            tick(f"{reading}-node reading, {c} VISA")
+        for c in (1, 2, 4):
+            m = runs[reading, c]
+            rows.append(_row(f"{reading}-node reading -> {c} VISA ({OUTPUTS[c]}) aggregate", m["polygons_per_s"],
+                             None, "polygons/s",
+                             f"{len(topo.nodes)} nodes ({READINGS[reading]['config']}), torus ring around the "
+                             f"eye, {sum(m['per_channel'].values())} parameter sets/frame "
+                             f"({', '.join(str(x) for x in m['per_channel'].values())}); bottleneck "
+                             f"{m['bottleneck']}, link {m['utilization']['link']:.0%}, "
+                             f"manna {m['utilization']['manna']:.0%} (the paper states no figure: only that "
+                             f"up to four VISA attach easily)"))
     # 7. model no more than a scene needs
     for c in (1, 4):
-        m = runs[c]
-        rows.append(_row(f"paper's machine -> {c} VISA: switches simulated", m["switches"]["simulated"], None,
+        m = runs["100", c]
+        rows.append(_row(f"100-node reading -> {c} VISA: switches simulated", m["switches"]["simulated"], None,
                          "crossbars", f"of {m['switches']['total']} built: switches no route crosses are not simulated"))
-    for label, f in (("mono run", o["fates"]), ("paper's machine -> 4 VISA", runs[4]["fates"])):
+    for label, f in (("mono run", o["fates"]), ("100-node reading -> 4 VISA", runs["100", 4]["fates"])):
         rows.append(_row(f"{label}: triangles that never cross a link", f["never_sent"], None, "triangles",
                          f"of {f['triangles']}: culled in every channel {f['culled_everywhere']}, outside "
                          f"every channel {f['outside_everywhere']}, no pixel {f['empty']}"))
@@ -527,12 +696,19 @@ def _fmt_value(v, unit):
 
 def _role(r) -> str:
     if r.get("role") == "prediction":
-        return "prediction " + _fmt_value(r["band_lo"], r["unit"]) + " .. " + _fmt_value(r["band_hi"], r["unit"])
+        t = "prediction " + _fmt_value(r["band_lo"], r["unit"]) + " .. " + _fmt_value(r["band_hi"], r["unit"])
+        if "envelope_lo" in r:
+            t += (" (corners " + _fmt_value(r["envelope_lo"], r["unit"]) + " .. "
+                  + _fmt_value(r["envelope_hi"], r["unit"]) + ")")
+        if "holds_share" in r:
+            lo, hi = r["holds_ci"]
+            t += f"; holds in {r['holds_share']:.0%} [{lo:.0%}, {hi:.0%}] of {r['samples']}"
+        return t
     return r.get("role", "")
 
 
 def format_table(rows: list[dict]) -> str:
-    head = ["figure", "emulator", "paper", "ratio", "unit", "role (prediction: band)"]
+    head = ["figure", "emulator", "paper", "ratio", "unit", "role (prediction: band 5-95 %)"]
     body = []
     for r in rows:
         body.append([r["name"], _fmt_value(r["emulator"], r["unit"]), _fmt_value(r["paper"], r["unit"]),
@@ -548,6 +724,8 @@ def format_table(rows: list[dict]) -> str:
             text = f"paper: {r['paper_source']}; " + text
         if r.get("role") == "calibration":
             text = (text + "; " if text else "") + "calibrates " + r["calibrated"]
+        if r.get("role") == "consistency":
+            text = (text + "; " if text else "") + "follows from " + r["follows"]
         if text:
             notes.append(f"  {i + 1:>2}. {text}")
     return "\n".join(lines) + "\n\nnotes (row: how it was measured)\n" + "\n".join(notes)

@@ -287,7 +287,7 @@ class Run:
         self.shade = shade
         self.topo = Topology.build(sysc["topology"], self.n_nodes, n_vis,
                                    nodes_per_cluster=int(sysc["nodes_per_cluster"]),
-                                   grow=bool(sysc["grow_clusters"]))
+                                   grow=bool(sysc["grow_clusters"]), visa_ports=sysc["visa_ports"])
         self.net = NetworkModel(self.topo, float(sysc["link_bandwidth"]), float(sysc["link_latency"]))
         self.layout = cfg["visa"]["paramset_layout"]
         self.rm_size = int(cfg["visa"]["rm_size"])

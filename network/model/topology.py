@@ -33,6 +33,10 @@ from ..errors import TopologyError
 __all__ = ["Topology", "link_name", "split_link", "natural_key"]
 
 KINDS = ("single", "clustered", "auto")
+# Where the clustered scheme puts the VISAs: on free ports of the joining
+# (top) crossbars, or on cluster ports, as computation units (the paper's
+# 160-node reading: 16 clusters of 10 fill all 96 joining ports).
+VISA_PORTS = ("joining", "cluster")
 # Paper: cluster crossbar = 10 nodes + 6 uplinks on a 16x16 crossbar.
 PAPER_NODES_PER_CLUSTER = 10
 PAPER_PORTS = 16
@@ -153,7 +157,7 @@ class Topology:
     @classmethod
     def clustered(cls, n_nodes: int, n_visa: int,
                   nodes_per_cluster: int = PAPER_NODES_PER_CLUSTER,
-                  ports: int = PAPER_PORTS, grow: bool = True) -> "Topology":
+                  ports: int = PAPER_PORTS, grow: bool = True, visa_ports: str = "joining") -> "Topology":
         """The paper's two-level scheme, generalised.
 
         ``ceil(n / k)`` cluster crossbars hold ``k`` nodes each (node i on
@@ -166,15 +170,25 @@ class Topology:
         of every top crossbar and leaves none for a VISA; with ``grow`` the
         nearest larger k that fits is used instead (160 + 4 VISA -> k = 11:
         15 clusters + 5 tops), otherwise TopologyError.
+
+        ``visa_ports = "cluster"``: the VISAs are computation units of the
+        clusters, after the nodes (unit i on cluster i // k, the nodes
+        first), and the top crossbars need no free port: 156 nodes + 4
+        VISA on k = 10 are 16 clusters whose 96 uplinks fill the 6 tops.
         """
         _check_counts(n_nodes, n_visa)
+        if visa_ports not in VISA_PORTS:
+            raise TopologyError(f"topology 'clustered': visa_ports must be one of {', '.join(VISA_PORTS)}, "
+                                f"got {visa_ports!r}")
+        on_cluster = visa_ports == "cluster"
         if not 1 <= nodes_per_cluster < ports:
             raise TopologyError(
                 f"topology 'clustered': nodes_per_cluster must be 1..{ports - 1}, "
                 f"got {nodes_per_cluster}")
         k = nodes_per_cluster
         while True:
-            why = _clustered_misfit(n_nodes, n_visa, k, ports)
+            why = (_clustered_misfit(n_nodes + n_visa, 0, k, ports) if on_cluster
+                   else _clustered_misfit(n_nodes, n_visa, k, ports))
             if why is None:
                 break
             if not grow or k + 1 >= ports:
@@ -182,9 +196,10 @@ class Topology:
                     f"topology 'clustered': {n_nodes} MANNA nodes + {n_visa} VISA do not fit "
                     f"{ports}-port crossbars with {nodes_per_cluster} nodes per cluster: {why}")
             k += 1
-        n_cl = max(1, math.ceil(n_nodes / k))
+        n_cl = max(1, math.ceil((n_nodes + (n_visa if on_cluster else 0)) / k))
         n_up = ports - k
         t = cls(ports, kind="clustered")
+        t.visa_ports = visa_ports
         t.nodes_per_cluster = k
         clusters = [t.add_switch(f"xbar{c}") for c in range(n_cl)]
         tops = [t.add_switch(f"xbar{n_cl + u}") for u in range(n_up)]
@@ -196,24 +211,25 @@ class Topology:
             for top in tops:
                 t.connect(cl, top)
         for c in range(n_visa):
-            t.connect(t.add_endpoint(f"visa{c}"), tops[c % n_up])
+            t.connect(t.add_endpoint(f"visa{c}"), clusters[(n_nodes + c) // k] if on_cluster else tops[c % n_up])
         return t
 
     @classmethod
     def build(cls, kind: str, n_nodes: int, n_visa: int, ports: int = PAPER_PORTS,
-              nodes_per_cluster: int = PAPER_NODES_PER_CLUSTER, grow: bool = True) -> "Topology":
+              nodes_per_cluster: int = PAPER_NODES_PER_CLUSTER, grow: bool = True,
+              visa_ports: str = "joining") -> "Topology":
         """``kind`` in single/clustered/auto (auto: single if it fits);
-        clustered: ``nodes_per_cluster`` and ``grow`` as in ``clustered``
-        (grow False: exactly that layout, or TopologyError)."""
+        clustered: ``nodes_per_cluster``, ``grow`` and ``visa_ports`` as in
+        ``clustered`` (grow False: exactly that layout, or TopologyError)."""
         if kind == "single":
             return cls.single(n_nodes, n_visa, ports)
         if kind == "clustered":
-            return cls.clustered(n_nodes, n_visa, nodes_per_cluster, ports, grow)
+            return cls.clustered(n_nodes, n_visa, nodes_per_cluster, ports, grow, visa_ports)
         if kind == "auto":
             _check_counts(n_nodes, n_visa)
             if n_nodes + n_visa <= ports:
                 return cls.single(n_nodes, n_visa, ports)
-            return cls.clustered(n_nodes, n_visa, nodes_per_cluster, ports, grow)
+            return cls.clustered(n_nodes, n_visa, nodes_per_cluster, ports, grow, visa_ports)
         raise TopologyError(f"topology: unknown kind {kind!r} (expected one of {', '.join(KINDS)})")
 
     # ------------------------------------------------------------- queries
@@ -306,7 +322,9 @@ class Topology:
              f"{len(self.nodes)} MANNA nodes, {len(self.visas)} VISA")
         if self.nodes_per_cluster:
             s += (f", {self.nodes_per_cluster} nodes per cluster: {len(self.clusters)} cluster crossbars, "
-                  f"{len(self.joining)} joining crossbars, the VISAs on free ports of the joining ones")
+                  f"{len(self.joining)} joining crossbars, the VISAs on "
+                  + ("cluster ports" if getattr(self, "visa_ports", "joining") == "cluster"
+                     else "free ports of the joining ones"))
         return s
 
     def __repr__(self) -> str:
