@@ -314,7 +314,8 @@ SCHEMA: dict[str, Key] = {
                                     "labels 16-bit paths); 10 bits resolve the 180 cells' boundaries "
                                     "(docs/accuracy.md); lo 8 / hi 12: a 256- to 4096-word table per "
                                     "exponent.  Pixels only, no time: study accuracy covers it",
-                                    "bits", "shader", lo=8, hi=12, timing=False)),
+                                    "bits", "shader", lo=8, hi=12, timing=False,
+                                    prior_why="uniform: each width 8..12 equally weighted")),
     "visa.local_viewer": Key("bool", True, None, "phong/gouraud: per-pixel view vector (false: viewer at infinity)"),
     "visa.rm_lazy": Key("bool", False, None, "render: compute only the RM cells the frame's triangles can address"),
     "visa.bank_sequence": Key("str", "even-odd", one_of("even-odd", "plain"), "frame buffer bank order",

@@ -267,11 +267,11 @@ def test_huge_front_face_is_not_culled(work, capsys):
 
 
 def test_paper_machine_refuses_more_nodes(tmp_path, capsys):
-    """configs/manna-paper.toml is exactly the paper's layout: 160 nodes do
+    """configs/manna-paper-100.toml is exactly the paper's layout: 160 nodes do
     not fit it, one line naming the topology, exit 2."""
     from pathlib import Path
     from mannavisa.cli import main
-    cfg = str(Path(__file__).resolve().parents[1] / "configs" / "manna-paper.toml")
+    cfg = str(Path(__file__).resolve().parents[1] / "configs" / "manna-paper-100.toml")
     rc = main(["run", cfg, "--out", str(tmp_path / "o"), "--embedded", "--set", "system.manna_nodes=160",
                "--set", "display.width=64", "--set", "display.height=48", "--set", "scene.polygon_pixels=40"])
     err = capsys.readouterr().err.strip()

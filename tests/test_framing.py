@@ -63,7 +63,7 @@ def test_fit_view_has_nothing_to_frame():
 
 # --- the config: when the camera is framed, and what it keeps --------------------
 
-@pytest.mark.parametrize("name", ["mono", "stereo", "look-around", "manna-160"])
+@pytest.mark.parametrize("name", ["mono", "stereo", "look-around", "manna-paper-160"])
 def test_configs_that_give_an_eye_keep_their_camera(name):
     import tomllib
     given = tomllib.loads(Path(U.config(name)).read_text())["camera"]

@@ -320,12 +320,12 @@ def test_clustered_paper_configuration():
 
 
 def test_paper_machine_config():
-    """configs/manna-paper.toml builds exactly the paper's machine: 10
+    """configs/manna-paper-100.toml builds exactly the paper's machine: 10
     cluster crossbars of 10 nodes, 6 joining crossbars, 16 in all, each VISA
     on a free port of a joining crossbar; the same layout cannot hold 160
     nodes (grow_clusters = false: an error naming it, not a bigger machine)."""
     from mannavisa.studies.paper import machine_topology
-    top = machine_topology("manna-paper.toml")
+    top = machine_topology("manna-paper-100.toml")
     assert (len(top.clusters), len(top.joining), len(top.switches)) == (10, 6, 16)
     assert top.nodes_per_cluster == 10 and len(top.nodes) == 100 and len(top.visas) == 4
     for v in top.visas:
@@ -334,8 +334,12 @@ def test_paper_machine_config():
         assert sum(n in top.clusters for n in top.neighbours(j)) == 10
     with pytest.raises(TopologyError, match="no free port"):
         Topology.build("clustered", 160, 4, grow=False)
-    big = machine_topology("manna-160.toml")
-    assert big.nodes_per_cluster == 11 and len(big.switches) == 20
+    # the 160-node reading: 16 clusters of 10 units fill the joining crossbars'
+    # 96 ports, so the VISAs are units of the clusters (system.visa_ports)
+    big = machine_topology("manna-paper-160.toml")
+    assert big.nodes_per_cluster == 10 and len(big.switches) == 22 and len(big.nodes) == 156
+    assert all(len(big.neighbours(j)) == 16 for j in big.joining)
+    assert all(big.neighbours(v)[0] in big.clusters for v in big.visas)
 
 
 def test_clustered_160_nodes_4_visa():

@@ -150,15 +150,15 @@ def test_look_around_shipped_scene_fills_every_channel():
     assert all(n > 0 for n in got.values()), f"parameter sets per channel: {got}"
 
 
-# -------------------------------------------------------------- manna-160
+# ----------------------------------- manna-paper-160 (was manna-160)
 def test_manna160_reports_saturated_links(tmp_path):
     out = tmp_path / "out"
-    res = U.run_job("manna-160", out, *FAST, embedded=True, timeout=120)
+    res = U.run_job("manna-paper-160", out, *FAST, embedded=True, timeout=120)
     assert res.returncode == 0, res
     st = U.load_stats(out)
     print(_summary(st))
     from network.model.topology import Topology
-    topo = Topology.build("clustered", 160, 4)
+    topo = Topology.build("clustered", 156, 4, grow=False, visa_ports="cluster")
     assert [l["name"] for l in st["links"]] == topo.links()
     sat = [l for l in st["links"] if l["utilization"] >= 0.9]
     assert sat, _summary(st)
@@ -252,7 +252,7 @@ def test_full_size_targets():
 
 @pytest.mark.slow
 def test_full_size_manna160():
-    st = _run("manna-160")
+    st = _run("manna-paper-160")
     print(_summary(st))
     assert st["bottleneck"] == "link"
     assert [l for l in st["links"] if l["utilization"] >= 0.9]

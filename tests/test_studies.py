@@ -37,15 +37,15 @@ def paper():
 
 
 def test_machine_counts_are_reported(paper):
-    """The paper's machine (configs/manna-paper.toml) has the paper's 10
-    cluster and 16 crossbars; 160 nodes do not fit that layout: the larger,
-    extrapolated machine's own counts are reported without a paper value."""
-    c, a = paper["160 nodes (extrapolated wiring): cluster crossbars"], paper[
-        "160 nodes (extrapolated wiring): crossbars in all"]
-    assert c["paper"] is None and a["paper"] is None
-    assert c["emulator"] * 11 >= 160 and a["emulator"] > c["emulator"]
-    assert paper["paper's machine: cluster crossbars"]["emulator"] == 10
-    assert paper["paper's machine: crossbars in all"]["emulator"] == 16
+    """Both readings of sec. 2's machine: the 100-node one has the paper's
+    10 clusters and 16 crossbars and 100 nodes; the 160-node one has 160
+    computation units, 16 clusters and 22 crossbars, no joining port free."""
+    assert paper["100-node reading: cluster crossbars"]["emulator"] == 10
+    assert paper["100-node reading: crossbars in all"]["emulator"] == 16
+    assert paper["100-node reading: computation units (nodes + VISAs on cluster ports)"]["emulator"] == 100
+    assert paper["160-node reading: computation units (nodes + VISAs on cluster ports)"]["emulator"] == 160
+    assert paper["160-node reading: cluster crossbars"]["emulator"] == 16
+    assert "0 free ports" in paper["160-node reading: crossbars in all"]["note"]
 
 
 #: the rows with a paper value: the figures the paper states, and their role
@@ -55,14 +55,29 @@ CALIBRATIONS = [
     "Z-filter init per frame, 8-bit FCM, 1280x1024",
     "RM speed-up S = Np/NE, 0.3 M shaded pixels",
     "RM speed-up S = Np/NE, ~4 M shaded pixels",
-    "paper's machine: cluster crossbars",
-    "paper's machine: crossbars in all",
+    "100-node reading: cluster crossbars",
+    "100-node reading: computation units per cluster",
+    "100-node reading: joining crossbars",
+    "160-node reading: computation units (nodes + VISAs on cluster ports)",
+    "160-node reading: computation units per cluster",
+    "160-node reading: joining crossbars",
 ]
 PREDICTIONS = [
-    "parameter sets MANNA transfers per second",
     "VISA maximum, 15-pixel polygons",
+    "VISA 15-pixel polygons: more than 2 M (abstract)",
+    "VISA pixel rate at the same 15-pixel polygons (abstract)",
+    "one node's RM update / frame time (sec. 4: 'in real time')",
 ]
-PAPER_ROWS = CALIBRATIONS + PREDICTIONS
+#: figures that follow from a calibration by arithmetic; the machine's
+#: broken words show as a ratio != 1 (100 nodes for 160, 16 clusters for 10)
+CONSISTENCY = {
+    "parameter sets MANNA transfers per second": None,      # 50 MB/s / 96 B
+    "100-node reading: computation units (nodes + VISAs on cluster ports)": 100 / 160,
+    "100-node reading: crossbars in all": 1.0,
+    "160-node reading: cluster crossbars": 16 / 10,
+    "160-node reading: crossbars in all": 22 / 16,
+}
+PAPER_ROWS = CALIBRATIONS + PREDICTIONS + list(CONSISTENCY)
 
 
 @pytest.mark.parametrize("name", CALIBRATIONS)
@@ -78,12 +93,40 @@ def test_calibration_rows_within_5_percent(paper, name):
 
 @pytest.mark.parametrize("name", PREDICTIONS)
 def test_prediction_rows_have_their_band(paper, name):
-    """A prediction is what the model gives (whatever it is): its band over
-    the assumed constants' ranges holds it."""
+    """A prediction is what the model gives (whatever it is): its band (5-95
+    % of the joint samples of the priors) holds it and is no point; the
+    corner envelope holds the band."""
     r = paper[name]
     assert r["role"] == "prediction" and "calibrated" not in r
     assert r["ratio"] == pytest.approx(r["emulator"] / r["paper"])
     assert r["band_lo"] <= r["emulator"] <= r["band_hi"]
+    assert r["band_lo"] < r["band_hi"] and r["samples"] >= 100
+    assert r["envelope_lo"] <= r["band_lo"] and r["band_hi"] <= r["envelope_hi"]
+
+
+@pytest.mark.parametrize("name", list(CONSISTENCY))
+def test_consistency_rows_follow_from_a_calibration(paper, name):
+    """A consistency check has no band and names the calibration it follows
+    from; its ratio is the arithmetic's."""
+    r = paper[name]
+    assert r["role"] == "consistency" and r["follows"] and "band_lo" not in r
+    if name.startswith("parameter sets"):
+        assert r["emulator"] == pytest.approx(50e6 / 96)
+    else:
+        assert r["ratio"] == pytest.approx(CONSISTENCY[name])
+
+
+def test_bounds_carry_their_share(paper):
+    """The abstract's 'more than 2 M' and sec. 4's 'in real time' are bounds:
+    the share of samples in which they hold, with its Wilson interval."""
+    for name in ("VISA 15-pixel polygons: more than 2 M (abstract)",
+                 "one node's RM update / frame time (sec. 4: 'in real time')"):
+        r = paper[name]
+        lo, hi = r["holds_ci"]
+        assert 0 <= lo <= r["holds_share"] <= hi <= 1 and r["holds"] == round(r["holds_share"] * r["samples"])
+    # the same measurement as the 2.4 M row
+    assert (paper["VISA 15-pixel polygons: more than 2 M (abstract)"]["emulator"]
+            == paper["VISA maximum, 15-pixel polygons"]["emulator"])
 
 
 def test_the_predictions_come_out_of_the_models(paper):
@@ -97,8 +140,6 @@ def test_the_predictions_come_out_of_the_models(paper):
     one = paper["VISA 15-px polygons, SI FIFO of 1 span"]["emulator"]
     deep = paper["VISA 15-px polygons, SI FIFO of 256 spans"]["emulator"]
     assert free > deep > v["emulator"] > one
-    link = paper["parameter sets MANNA transfers per second"]
-    assert link["band_lo"] == link["band_hi"] == pytest.approx(50e6 / 96)
 
 
 def _names(params):
@@ -113,7 +154,8 @@ def test_every_paper_figure_is_checked(paper):
     for n, r in paper.items():
         assert ("role" in r) == (r["paper"] is not None), n
     for c in (2, 4):
-        assert paper[f"paper's machine -> {c} VISA ({PT.OUTPUTS[c]}) aggregate"]["paper"] is None
+        for reading in PT.READINGS:
+            assert paper[f"{reading}-node reading -> {c} VISA ({PT.OUTPUTS[c]}) aggregate"]["paper"] is None
     stated = {(v, sec) for v, sec, _ in PT.PAPER_FIGURES.values()}
     for n, r in paper.items():
         if r["paper"] is not None:
@@ -164,7 +206,7 @@ def test_paper_rows_shape_and_extra_rows(paper):
     assert paper["z-memory preload / FCM init"]["emulator"] == pytest.approx(255, rel=0.01)
     # model only what the scene needs
     for c in (1, 4):
-        assert paper[f"paper's machine -> {c} VISA: switches simulated"]["emulator"] < 16
+        assert paper[f"100-node reading -> {c} VISA: switches simulated"]["emulator"] < 16
     assert paper["mono run: triangles that never cross a link"]["emulator"] > 0
     # a lazy RM computes fewer entries than the full map, so S grows
     for what in ("0.3 M", "~4 M"):
@@ -173,8 +215,10 @@ def test_paper_rows_shape_and_extra_rows(paper):
         assert (paper[f"lazy RM: S = Np/NE_addressed, {what} px"]["emulator"]
                 > paper[f"RM speed-up S = Np/NE, {what} shaded pixels"]["emulator"])
     # up to four VISA on the paper's machine: each on its own link
-    agg = [paper[f"paper's machine -> {c} VISA ({PT.OUTPUTS[c]}) aggregate"]["emulator"] for c in (1, 2, 4)]
-    assert agg[0] < agg[1] < agg[2]
+    for reading in PT.READINGS:
+        agg = [paper[f"{reading}-node reading -> {c} VISA ({PT.OUTPUTS[c]}) aggregate"]["emulator"]
+               for c in (1, 2, 4)]
+        assert agg[0] < agg[1] < agg[2], reading
 
 
 def test_format_table_aligned(paper):
@@ -194,7 +238,7 @@ def test_cli_study_paper_json(monkeypatch, capsys, paper):
     for r in rows:
         assert {"name", "emulator", "paper", "ratio", "unit"} <= set(r)
         if r["paper"] is not None:
-            assert r["role"] in ("calibration", "prediction")
+            assert r["role"] in ("calibration", "prediction", "consistency")
             assert (r["role"] == "prediction") == ("band_lo" in r and "band_hi" in r)
 
 
@@ -435,10 +479,12 @@ def test_limits_are_drawn_per_channel_count(tmp_path, monkeypatch):
     _valid_png(tmp_path / "b.png")
 
 
-def test_the_160_node_wiring_is_called_an_extrapolation():
-    """configs/manna-160.toml and docs/models.md say that its wiring is
-    not the paper's."""
-    assert "extrapolation" in (U.ROOT / "configs" / "manna-160.toml").read_text()
+def test_each_reading_says_what_it_honours_and_breaks():
+    """configs/manna-paper-100.toml and -160.toml and docs/models.md say
+    which of the paper's words each reading honours and which it breaks."""
     models = (U.ROOT / "docs" / "models.md").read_text()
-    at = models.index("`configs/manna-160.toml`")
-    assert "extrapolation" in models[at:at + 200]
+    for n in ("100", "160"):
+        text = (U.ROOT / "configs" / f"manna-paper-{n}.toml").read_text()
+        assert "Honours" in text and "breaks" in text
+        at = models.index(f"`configs/manna-paper-{n}.toml`")
+        assert "honours" in models[at:at + 600] and "breaks" in models[at:at + 600]

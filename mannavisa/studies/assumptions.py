@@ -72,7 +72,7 @@ ASSUMPTIONS: dict[str, Assumption] = {a.key: a for a in (
         "assumed", "sec. 2 gives the test polygons' size (15 pixels), not their shape.  The built-in "
         "sphere's 15-px triangles span 6.38 scanlines each; stretching the test scene a in x and 1/a "
         "in y keeps their area and changes their height (a = 2: 2.9 scanlines, a = 1/2: 13.6), and "
-        "the SI works per scanline (sec. 3.2).  1: the sphere as built", "x (width/height)",
+        "the SI works per scanline (sec. 3.2).  1: the sphere as built", "x",
         "test set-up", lo=ASPECTS[0], hi=ASPECTS[-1], prior="levels",
         levels=tuple((a, 1) for a in ASPECTS),
         prior_why="log-uniform over 1/2..2 in nine steps of 2^(1/4), equally weighted (a wide and a "
