@@ -15,6 +15,7 @@ from mannavisa.cli import main
 from mannavisa.config import model_constants
 from mannavisa.errors import UserError
 from mannavisa.studies import bands as B
+from mannavisa.studies.assumptions import rows as assumption_rows
 from mannavisa.studies import sensitivity as S
 from mannavisa.system.driver import FrameDriver
 
@@ -26,6 +27,8 @@ PNG = b"\x89PNG\r\n\x1a\n"
 def test_assumed_constants_are_the_registrys():
     cs = B.assumed()
     reg = [r for r in model_constants() if r["provenance"] == "assumed" and r["config_key"] and r["timing"]]
+    # then the study's own assumptions (studies.assumptions), each with its --set texts
+    reg += [r for r in assumption_rows()]
     assert [c.key for c in cs] == [r["key"] for r in reg]
     assert "visa.atan_bits" not in {c.key for c in cs}          # pixels only
     for c in cs:
@@ -62,13 +65,18 @@ def test_oat_and_corners():
 
 def test_no_swept_constant_changes_what_manna_computes():
     """The study reuses a worker's parameter sets across points: every
-    assumed constant at either end leaves them as they are."""
+    assumed constant at either end leaves them as they are, but the test
+    scene's shape (study.polygon_aspect), whose --set texts are the scene
+    ones the worker keys its scenes by (sensitivity.scene_sets)."""
     base = FrameDriver(small_cfg(), channels=1).frame(0)[0].out.packed
     for c in B.assumed():
         for v in (c.lo, c.hi):
-            cfg = small_cfg(f"{c.key}={c.text(v)}")
-            packed = FrameDriver(cfg, channels=1, shade=False).frame(0)[0].out.packed
-            assert np.array_equal(packed, base), c.key
+            sets = c.set_texts(v)
+            packed = FrameDriver(small_cfg(*sets), channels=1, shade=False).frame(0)[0].out.packed
+            if S.scene_sets(sets):
+                assert c.key == "study.polygon_aspect" and not np.array_equal(packed, base)
+            else:
+                assert np.array_equal(packed, base), c.key
 
 
 @pytest.mark.parametrize("args, words", [
@@ -132,22 +140,26 @@ def test_study_outputs(tmp_path, capsys):
     assert s["figures"]["visa_to_overall"]["paper"] is None and s["claim"]["threshold"] == 4.0
     assert s["figures"]["visa_polygons_per_s"]["paper"] == 2.4e6
     assert s["points"] == len(rows) and s["failed"] == 0
+    joint = [r for r in rows if r["kind"] == "joint"]
     for fig in S.FIGURES:
         f = s["figures"][fig]
         vals = [float(r[fig]) for r in rows]
-        assert f["band"] == [min(vals), max(vals)]
-        assert f["band"][0] <= f["baseline"] <= f["band"][1]
+        assert f["envelope"] == [min(vals), max(vals)]
+        assert f["envelope"][0] <= f["baseline"] <= f["envelope"][1]
+        # the band: 5-95 % of the joint samples, inside the envelope
+        assert f["band"] == pytest.approx(list(np.quantile([float(r[fig]) for r in joint], [0.05, 0.95])))
+        assert f["envelope"][0] <= f["band"][0] <= f["band"][1] <= f["envelope"][1]
         assert (out / f"tornado-{fig}.png").read_bytes()[:8] == PNG
     v = s["figures"]["visa_polygons_per_s"]
     assert v["moves_most"] in ("visa.si_clocks_per_scanline", "visa.si_fifo_depth")
-    assert v["band"][0] < v["band"][1]
+    assert v["envelope"][0] < v["envelope"][1]
     # no VISA constant moves the link's figure; MANNA's setup cycles do not move VISA alone
-    assert s["figures"]["paramsets_per_link_s"]["band"][0] == s["figures"]["paramsets_per_link_s"]["band"][1]
+    assert s["figures"]["paramsets_per_link_s"]["envelope"][0] == s["figures"]["paramsets_per_link_s"]["envelope"][1]
     tor = {t["key"]: t for t in v["tornado"]}
     assert tor["manna.cycles_setup"]["swing"] == 0.0
-    joint = [r for r in rows if r["kind"] == "joint"]
     share = sum(r["bottleneck"] == "link" and float(r["visa_to_overall"]) > 4 for r in joint) / 2
-    assert s["claim_share"] == pytest.approx(share)
+    assert s["claim_share"] == pytest.approx(share) and s["claim_samples"] == 2
+    assert s["claim_share_ci"] == pytest.approx(list(B.wilson(round(share * 2), 2)))
     assert [r["claim"] == "True" for r in joint] == [S.claim_holds(
         {"bottleneck": r["bottleneck"], "visa_to_overall": float(r["visa_to_overall"])}) for r in joint]
     # deterministic: a joint point run again gives the same figures

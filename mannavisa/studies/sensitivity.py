@@ -115,8 +115,9 @@ SUMMARY_DOC = {
 #: every one is a timing constant (bands.assumed), which moves when things
 #: happen, never what MANNA computes.
 _SCENES: dict = {}
-#: scenes a worker keeps (study.polygon_aspect has nine levels)
-SCENE_CACHE = 12
+#: scenes a worker keeps (study.polygon_aspect has nine levels, study validate
+#: sets up three scenes at each)
+SCENE_CACHE = 32
 
 
 def scene_sets(sets) -> list[str]:
