@@ -523,7 +523,8 @@ FIXED: dict[str, tuple[Any, Prov]] = {
                                        "reflectance-map shading's record (visa.setupproc: 12 for Gouraud "
                                        "under white light, 14 polar angles); lo 12: 16-bit x, y with 4 "
                                        "sub-pixel bits, hi 24: 32-bit x, y", "bytes", "setup processor",
-                                       lo=12, hi=24, shown="16 bytes (reflectance map)")),
+                                       lo=12, hi=24, shown="16 bytes (reflectance map)",
+                                       prior_why="each width as likely (not swept: not a config key)")),
     "compositing.pixel_bytes": (fx.COMPOSE_PIXEL_BYTES,
                                 Prov("derived", "system.decomposition = depth: a written pixel's 24-bit "
                                      "colour (3 x 8 bits, Figure 10) and its 24-bit z (sec. 5): 48 / 8 = 6 "

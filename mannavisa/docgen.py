@@ -90,6 +90,8 @@ BLOCKS = {
     "docs/outputs.md": {"stats.json keys": stats_markdown, "results.csv columns": csv_markdown,
                         "sensitivity outputs": sensitivity_markdown},
     "docs/models.md": {"model constants": constants.markdown},
+    # re-rendered from the study validate result kept in the block
+    VALIDATION_DOC: {VALIDATION_BLOCK: None},
 }
 
 
@@ -103,17 +105,15 @@ def generated(text: str, name: str, body: str) -> str:
 
 
 def expected(path: str, text: str) -> str:
-    if path == VALIDATION_DOC:
-        return generated(text, VALIDATION_BLOCK, _validation_from(text))
     for name, fn in BLOCKS[path].items():
-        text = generated(text, name, fn())
+        text = generated(text, name, _validation_from(text) if fn is None else fn())
     return text
 
 
 def main(argv=None) -> int:
     check = "--check" in (sys.argv[1:] if argv is None else argv)
     stale = []
-    for rel in list(BLOCKS) + [VALIDATION_DOC]:
+    for rel in BLOCKS:
         p = ROOT / rel
         text = p.read_text()
         new = expected(rel, text)

@@ -14,12 +14,14 @@ from mannavisa import docgen
 from mannavisa.cli import main
 from mannavisa.config import FIXED, PROVENANCES, SCHEMA, load_config, model_constants
 from mannavisa.studies import constants as C
+from mannavisa.studies.assumptions import ASSUMPTIONS
 
 DOCS = Path(__file__).resolve().parents[1] / "docs"
 #: keys of the model's sections that are choices of the user, not constants
 CHOICES = {"visa.shading", "visa.local_viewer", "visa.rm_lazy", "visa.dirty_phong_pixels",
            "system.output", "system.channels", "system.manna_nodes", "system.topology",
-           "system.grow_clusters", "system.rm_every_frame", "system.setup", "system.decomposition"}
+           "system.grow_clusters", "system.rm_every_frame", "system.setup", "system.decomposition",
+           "system.visa_ports"}
 
 
 def test_every_model_key_has_a_provenance():
@@ -136,7 +138,9 @@ def test_a_stale_constant_table_is_caught(monkeypatch, tmp_path, capsys):
 def test_cli_study_constants_json(capsys):
     assert main(["study", "constants", "--json"]) == 0
     rows = json.loads(capsys.readouterr().out)
-    assert isinstance(rows, list) and len(rows) == len(model_constants())
+    # the model's constants, then the study's own assumptions (studies.assumptions)
+    assert isinstance(rows, list) and len(rows) == len(model_constants()) + len(ASSUMPTIONS)
+    assert [r["key"] for r in rows][-len(ASSUMPTIONS):] == list(ASSUMPTIONS)
     keys = {r["key"] for r in rows}
     assert {"visa.si_clocks_per_scanline", "visa.si_fifo_depth", "visa.t_pixel", "visa.bank_busy"} <= keys
     for r in rows:
@@ -146,6 +150,11 @@ def test_cli_study_constants_json(capsys):
     assert by["visa.t_pixel"]["provenance"] == "derived" and "0.1 ms" in by["visa.t_pixel"]["source"]
     assert by["visa.bank_fifo"]["provenance"] == "assumed"
     assert "2.4" not in by["visa.bank_fifo"]["source"]          # not set from the 2.4 M figure
+    # every assumed constant names its prior and why
+    for r in rows:
+        if r["provenance"] == "assumed":
+            assert r["prior"] in ("uniform", "log-uniform", "triangular", "log-triangular", "levels"), r["key"]
+            assert r["prior_why"], r["key"]
     assert main(["study", "constants"]) == 0
     text = capsys.readouterr().out
     assert "visa.si_fifo_depth" in text and "assumed" in text
