@@ -186,3 +186,12 @@ def test_failed_point_is_a_row(tmp_path):
 ])
 def test_claim_holds_only_when_both_halves_do(row, holds):
     assert S.claim_holds(row) is holds
+
+
+def test_every_swept_constant_has_a_unit_for_its_tornado_label():
+    """The tornado charts label each constant's ends in its unit: the study's
+    own assumptions are in the registry the study reads units from."""
+    from mannavisa.studies.constants import model_constants as all_constants
+    units = {r["key"]: r["unit"] for r in all_constants()}
+    for c in B.assumed():
+        assert c.key in units, c.key

@@ -72,6 +72,7 @@ PREDICTIONS = [
 #: broken words show as a ratio != 1 (100 nodes for 160, 16 clusters for 10)
 CONSISTENCY = {
     "parameter sets MANNA transfers per second": None,      # 50 MB/s / 96 B
+    "image bus traffic at that write rate": None,              # the 40 M x 4 bytes
     "100-node reading: computation units (nodes + VISAs on cluster ports)": 100 / 160,
     "100-node reading: crossbars in all": 1.0,
     "160-node reading: cluster crossbars": 16 / 10,
@@ -112,6 +113,9 @@ def test_consistency_rows_follow_from_a_calibration(paper, name):
     assert r["role"] == "consistency" and r["follows"] and "band_lo" not in r
     if name.startswith("parameter sets"):
         assert r["emulator"] == pytest.approx(50e6 / 96)
+    elif name.startswith("image bus"):
+        fb = paper["frame-buffer writes, even/odd interleave, large polygons"]
+        assert r["emulator"] == pytest.approx(fb["emulator"] * 4 / 1e6)
     else:
         assert r["ratio"] == pytest.approx(CONSISTENCY[name])
 

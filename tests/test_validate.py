@@ -177,3 +177,11 @@ def test_validation_doc_table_is_the_tools():
     assert data["samples"] >= 1024 and len(data["held_out"]) >= 4
     for r in data["held_out"]:
         assert r["label"] in text
+
+
+def test_shifts_report_what_the_calibration_taught():
+    samples = [{"a.x": float(i), "a.y": 5.0} for i in range(1, 11)]
+    keep = np.array([i >= 6 for i in range(1, 11)])
+    sh = V.shifts(samples, keep, ["a.y", "a.x"])
+    assert sh[0]["key"] == "a.x" and sh[0]["prior_median"] == 5.5 and sh[0]["kept_median"] == 8.0
+    assert sh[1] == {"key": "a.y", "prior_median": 5.0, "kept_median": 5.0, "shift": 0.0}

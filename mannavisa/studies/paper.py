@@ -47,7 +47,8 @@ PAPER_FIGURES = {
     # sec. 4: one node updates the RM "in real time": update time / frame time <= 1
     "rm_realtime": (1.0, "sec. 4", "in MANNA one node does that in real time"),
     "fb_pixels_per_s": (40e6, "sec. 6", "40 M pixels/s"),         # even/odd interleave, 25 ns displacement
-    "fcm_init_ms": (0.1, "sec. 5", "about 0.1 ms"),               # Z-filter initialisation per frame
+    "fcm_init_ms": (0.1, "sec. 5", "about 0.1 ms"),
+    "image_bus_mb_s": (160.0, "sec. 6", "160 MB/s image bus"),                 # Figure 9               # Z-filter initialisation per frame
     "rm_speedup_small": (10.0, "sec. 4", "from 0.3 M to about 4 M shaded pixels, S runs from about 10 to 120"),
     "rm_speedup_large": (120.0, "sec. 4", "from 0.3 M to about 4 M shaded pixels, S runs from about 10 to 120"),
     "clusters": (10, "sec. 2", "10 clusters"),
@@ -594,6 +595,10 @@ def paper_rows(progress: bool = False) -> list[dict]:
                      f"VISA time; stall {fb['stall_cycles']:.0f} cycles", role="calibration",
                      calibrated="visa.t_fb_write: 25 ns, stated with the 40 M (sec. 6); visa.bank_busy: "
                                 "8 x 25 ns, derived from the 40 M with eight banks"))
+    rows.append(_row("image bus traffic at that write rate", fb["pixels_per_s"] * PIXEL_BYTES / 1e6,
+                     "image_bus_mb_s", "MB/s", f"{PIXEL_BYTES}-byte pixels (the image buffer's 32-bit buses, "
+                     f"Figure 10a) x the large-polygon write rate", role="consistency",
+                     follows="frame-buffer writes, large polygons (the 40 M calibration) x 4 bytes"))
     rows.append(_row("frame-buffer writes, plain A..H every line, large polygons", fbp["pixels_per_s"], None,
                      "pixels/s", f"stall {fbp['stall_cycles']:.0f} cycles of 20 ns"))
     rows.append(_row("15-px sphere pixel rate, even/odd", v["pixels_per_s"], None, "pixels/s",

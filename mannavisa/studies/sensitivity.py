@@ -34,7 +34,8 @@ import time
 from concurrent.futures.process import BrokenProcessPool
 from pathlib import Path
 
-from ..config import load_config, model_constants
+from ..config import load_config
+from .constants import model_constants      # the study assumptions too
 from ..errors import UserError, describe_error
 from ..output import write_csv, write_json
 from ..provenance import CSV_COLUMNS, csv_fields, provenance

@@ -154,9 +154,26 @@ def _satisfies(kind: str, f: float, paper: float) -> bool:
     return f > paper if kind == "lower" else f <= paper
 
 
-def held_out(samples: list[dict], tol: float) -> list[dict]:
+def shifts(samples: list[dict], keep, keys) -> list[dict]:
+    """What the calibration taught: per constant, its median over the kept
+    samples against its median over all, largest relative shift first."""
+    out = []
+    for k in keys:
+        allv = np.array([float(s[k]) for s in samples])
+        kept = allv[keep]
+        if not kept.size:
+            continue
+        a, b = float(np.median(allv)), float(np.median(kept))
+        rel = (b / a - 1) if a else (0.0 if b == a else math.inf)
+        out.append({"key": k, "prior_median": a, "kept_median": b, "shift": rel})
+    out.sort(key=lambda d: -abs(d["shift"]))
+    return out
+
+
+def held_out(samples: list[dict], tol: float, keys=()) -> list[dict]:
     """Per figure that any constant moves: held out, the kept samples,
-    its prediction, band and error (see the module doc)."""
+    its prediction, band and error (see the module doc); keys: the
+    constants, whose shifts under the calibration each row reports."""
     out = []
     paper = {k: PAPER_FIGURES[f[1]][0] for k, f in FIGURES.items()}
     ok = {k: np.array([_ok(FIGURES[k][2], s.get(SOURCE.get(k, k)), paper[k], tol) for s in samples])
@@ -172,11 +189,13 @@ def held_out(samples: list[dict], tol: float) -> list[dict]:
             if j != k and SOURCE.get(j, j) != src:
                 keep &= ok[j]
         kept = allv[keep & np.isfinite(allv)]
+        moved = shifts(samples, keep & np.isfinite(allv), keys)[:4] if keys else []
         r = {"figure": k, "label": label, "kind": kind, "unit": unit, "paper": paper[k],
              "paper_source": PAPER_FIGURES[pname][1], "paper_words": PAPER_FIGURES[pname][2],
              "calibrated_on": [j for j in FIGURES if j != k and SOURCE.get(j, j) != src],
              "kept": int(kept.size), "samples": len(samples),
-             "prior_band": list(bands.quantile_band(fin)), "prior_median": float(np.median(fin))}
+             "prior_band": list(bands.quantile_band(fin)), "prior_median": float(np.median(fin)),
+             "shifts": moved}
         if kept.size:
             pred = float(np.median(kept))
             lo, hi = bands.quantile_band(kept)
@@ -227,7 +246,7 @@ def validate_study(samples: int = DEFAULT_SAMPLES, tolerance: float = DEFAULT_TO
             row.update(closed_form(p))
         rows.append(row)
     good = [r for r in rows if not r.get("error")]
-    ho = held_out(good, tolerance)
+    ho = held_out(good, tolerance, [c.key for c in consts])
     wall = time.perf_counter() - t0
     return {"samples": samples, "seed": seed, "tolerance": tolerance, "failed": len(rows) - len(good),
             "constants": [{"key": c.key, "prior": c.prior, "lo": c.lo, "hi": c.hi, "value": c.value,
@@ -280,9 +299,17 @@ def format_text(s: dict) -> str:
     se = s["summary_error"]
     lines.append("")
     lines.append(f"summary error ({s['summary_error_kind']}): {'n/a' if se is None else f'{se:.3f}'}")
+    lines.append("what the other figures taught (median of the kept samples against the prior's):")
+    for r in s["held_out"]:
+        if r.get("shifts"):
+            lines.append(f"  {r['label']}: " + ", ".join(_shift(d) for d in r["shifts"]))
     lines.append(f"{s['samples']} joint samples (seed {s['seed']}, {s['failed']} failed), tolerance "
                  f"{s['tolerance']:g}, {s['wall_s']:.1f} s")
     return "\n".join(lines)
+
+
+def _shift(d: dict) -> str:
+    return f"{d['key']} {d['prior_median']:.3g} -> {d['kept_median']:.3g}"
 
 
 def markdown(s: dict) -> str:
@@ -294,6 +321,11 @@ def markdown(s: dict) -> str:
     out += ["", f"Summary error ({s['summary_error_kind']}): **{'n/a' if se is None else f'{se:.3f}'}**. "
                 f"`mannavisa study validate --samples {s['samples']} --tolerance {s['tolerance']:g} "
                 f"--seed {s['seed']}`: {s['samples']} joint samples, {s['failed']} failed."]
+    taught = [f"* {r['label']}: " + ", ".join(f"`{_shift(d)}`" for d in r["shifts"])
+              for r in s["held_out"] if r.get("shifts")]
+    if taught:
+        out += ["", "What the other figures taught (per held-out figure, the constants whose median over "
+                    "the kept samples moved most from the prior's):", ""] + taught
     return "\n".join(out)
 
 
@@ -301,7 +333,7 @@ def doc_data(s: dict) -> dict:
     """What the generated block of docs/validation.md keeps to re-render
     its table (docgen --check)."""
     keep = ("figure", "label", "kind", "unit", "paper", "paper_source", "kept", "samples", "prior_band",
-            "prediction", "band", "log_ratio", "error", "holds_share", "holds_ci")
+            "prediction", "band", "log_ratio", "error", "holds_share", "holds_ci", "shifts")
     return {"samples": s["samples"], "seed": s["seed"], "tolerance": s["tolerance"], "failed": s["failed"],
             "summary_error": s["summary_error"], "summary_error_kind": s["summary_error_kind"],
             "held_out": [{k: r.get(k) for k in keep} for r in s["held_out"]]}
