@@ -96,6 +96,15 @@ def load_stats(out: Path) -> dict:
     return json.loads((Path(out) / "stats.json").read_text())
 
 
+def drop_wall(x):
+    """A stats tree without its wall-clock times (wall_s, wall_time_s)."""
+    if isinstance(x, dict):
+        return {k: drop_wall(v) for k, v in x.items() if k not in ("wall_s", "wall_time_s")}
+    if isinstance(x, list):
+        return [drop_wall(v) for v in x]
+    return x
+
+
 def comparable(stats: dict) -> dict:
     """stats without the keys that may differ between equivalent runs."""
     return {k: v for k, v in stats.items() if k not in VOLATILE}

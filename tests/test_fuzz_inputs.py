@@ -58,6 +58,7 @@ import pytest
 from hypothesis import HealthCheck, Phase, given, settings
 from hypothesis import strategies as st
 
+import runutil as U
 import wire_kinds  # noqa: F401  (the test-only envelope kinds)
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -762,17 +763,9 @@ def target_run(inp) -> str:
     return "accepted"
 
 
-def _drop_wall(x):
-    if isinstance(x, dict):
-        return {k: _drop_wall(v) for k, v in x.items() if k not in ("wall_s", "wall_time_s")}
-    if isinstance(x, list):
-        return [_drop_wall(v) for v in x]
-    return x
-
-
 def _frame_outcome(r):
     """What frame 1 of a run produced: every image and its statistics."""
-    return {k: v.copy() for k, v in r.images.items()}, _drop_wall(r.per_frame[-1])
+    return {k: v.copy() for k, v in r.images.items()}, U.drop_wall(r.per_frame[-1])
 
 
 def _clean_frame():

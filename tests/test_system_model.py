@@ -34,14 +34,6 @@ def _cfg(name, *extra):
     return load_config(U.config(name), [*SMALL, *extra])
 
 
-def _drop_wall(x):
-    if isinstance(x, dict):
-        return {k: _drop_wall(v) for k, v in x.items() if k not in ("wall_s", "wall_time_s")}
-    if isinstance(x, list):
-        return [_drop_wall(v) for v in x]
-    return x
-
-
 @pytest.mark.parametrize("name,extra", [
     ("mono", ()),
     ("stereo", ("scene.spin_deg_per_frame=9",)),
@@ -62,7 +54,7 @@ def test_the_model_in_one_process_equals_the_executor(name, extra):
     for f in range(frames):
         rec, res = m.frame(f, nodes, visas)
         assert rec.frame == f and rec.virtual_time_s == r.frame_times[f]
-        assert _drop_wall(rec.stats) == _drop_wall(r.per_frame[f])
+        assert U.drop_wall(rec.stats) == U.drop_wall(r.per_frame[f])
     assert m.frames_done == frames
     images = dict(rec.images)
     if m.decomposition == "channels":
@@ -72,7 +64,7 @@ def test_the_model_in_one_process_equals_the_executor(name, extra):
         assert np.array_equal(images[k], r.images[k]), k
     a, b = m.stats(), r.stats()
     a.pop("wire_bytes"), b.pop("wire_bytes")       # host-side envelope bytes: the executor's measure
-    assert _drop_wall(a) == _drop_wall(b)
+    assert U.drop_wall(a) == U.drop_wall(b)
 
 
 def test_the_model_imports_no_process_code():
