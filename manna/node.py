@@ -125,7 +125,8 @@ def node_share(mesh, faces: np.ndarray, scene) -> tuple:
         uniq, inv = np.unique(f, return_inverse=True)
         name = mesh.name if scene.single else scene.objects[oi].mesh.name
         parts.append((oi, Mesh(mesh.positions[uniq], mesh.normals[uniq],
-                               inv.reshape(f.shape).astype(np.int32), name)))
+                               inv.reshape(f.shape).astype(np.int32), name,
+                               None if mesh.uv is None else mesh.uv[fs])))
         nb = -(-len(fs) // BLOCK)
         block_vertices.append(_distinct_per_block(inv.reshape(f.shape), nb, len(uniq)))
         part_start.append(at)

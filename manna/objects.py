@@ -37,6 +37,9 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from visa import paramset
+from visa.texture import object_specs, scene_textures
+
+from .errors import MeshError
 
 from .camera import rotation_about
 from .mesh.mesh import Mesh
@@ -63,6 +66,7 @@ class SceneObject:
     key_frames: np.ndarray | None = None    # (K,) frames
     key_mats: np.ndarray | None = None      # (K, 4, 4)
     single: bool = False            # the [scene] single-mesh form
+    tex_id: int | None = None       # texture id in a textured scene (visa.texture), else None
     centre: np.ndarray = None       # bounding sphere, model space
     radius: float = 0.0
 
@@ -192,8 +196,12 @@ class Scene:
                 nrm.append(o.mesh.normals)
                 faces.append(o.mesh.faces.astype(np.int64) + off)
                 off += o.mesh.n_vertices
+            uv = None      # texture coordinates where any object has them (zeros elsewhere)
+            if any(o.mesh.uv is not None for o in objects):
+                uv = np.concatenate([o.mesh.uv if o.mesh.uv is not None else np.zeros((o.mesh.n_faces, 3, 2))
+                                     for o in objects])
             self.mesh = Mesh(np.concatenate(pos), np.concatenate(nrm), np.concatenate(faces),
-                             f"{len(objects)} objects: " + ", ".join(o.mesh.name for o in objects))
+                             f"{len(objects)} objects: " + ", ".join(o.mesh.name for o in objects), uv)
         counts = np.array([o.mesh.n_faces for o in objects], np.int64)
         self.face_start = np.concatenate([[0], np.cumsum(counts)])
         self.face_object = np.repeat(np.arange(len(objects)), counts)
@@ -256,6 +264,20 @@ def sphere_in_frustum(centre, radius, model, view, proj) -> bool:
 def build_scene(cfg: dict, view: np.ndarray, proj: np.ndarray, mesh: Mesh | None = None) -> Scene:
     """The config's objects; (view, proj): the camera built-in shapes are
     sized for.  mesh: the single-mesh form's mesh, already loaded."""
+    scene = _build_scene(cfg, view, proj, mesh)
+    specs, ids = scene_textures(cfg)
+    if specs:                       # a textured scene: every object's texture id
+        for o, tid, s in zip(scene.objects, ids, object_specs(cfg)):
+            o.tex_id = tid
+            if s is not None and o.mesh.uv is None and o.mesh.n_faces:
+                key = "scene." if o.single else f"scene.objects[{o.index}]."
+                what = "texture" if s.texture else "bump"
+                raise MeshError(f"{key}{what}: the mesh {o.mesh.name!r} has no texture coordinates "
+                                "(OBJ vt with f v/vt/vn, or PLY u v / s t)")
+    return scene
+
+
+def _build_scene(cfg: dict, view: np.ndarray, proj: np.ndarray, mesh: Mesh | None = None) -> Scene:
     sc = cfg["scene"]
     objs = sc.get("objects") or []
     if not objs:
@@ -382,7 +404,7 @@ def parts_frame(parts, scene: Scene, cfg: dict, ch: ChannelScene, models) -> tup
         sid = scene.set_of[oi]
         out = node_frame(mesh, cfg, ch.lightings[sid], models[oi], ch.view, ch.proj,
                          rm_index=ch.slot.get(sid, 0), hue=o.hue, saturation=o.saturation,
-                         transparency=o.transparency)
+                         transparency=o.transparency, tex_id=o.tex_id)
         outs.append(out)
         counts.append(len(out.packed))
     rec = paramset.record_size(cfg["visa"]["paramset_layout"])

@@ -25,6 +25,7 @@ from .geometry import geometry_reference
 from .reflectance import Lighting
 from .setup import phong_side_data, setup
 from .subdivide import fold_to_parents, subdivide_for_view
+from .texsetup import texture_records, vertex_uv
 from .transform import Triangles
 
 G_SCALE = 4095.0 / 4096.0   # Gouraud lightness so that 1.0 reads as RM_ONE
@@ -72,10 +73,14 @@ def shade_values(method: ShadingMethod, tris: Triangles, lighting: Lighting, loc
 
 def node_frame(mesh, cfg: dict, lighting: Lighting, model, view, proj, face_index=None,
                rm_index: int = 0, hue: float | None = None, saturation: float | None = None,
-               transparency: float = 0.0) -> NodeOutput:
+               transparency: float = 0.0, tex_id: int | None = None) -> NodeOutput:
     """Geometry and setup of (a part of) the mesh for one channel; hue,
     saturation: an object's own (default the [scene] ones); transparency
-    0..1 goes into the parameter set's transparency byte."""
+    0..1 goes into the parameter set's transparency byte; tex_id: in a
+    textured scene the object's texture id (visa.texture.NO_TEXTURE:
+    none), each parameter set then carries a texture record
+    (manna.texsetup); None: an untextured scene, no record."""
+    from visa.texture import NO_TEXTURE
     d, v = cfg["display"], cfg["visa"]
     w, h = int(d["width"]), int(d["height"])
     method = METHODS[v["shading"]]
@@ -88,7 +93,8 @@ def node_frame(mesh, cfg: dict, lighting: Lighting, model, view, proj, face_inde
     local_viewer = bool(v["local_viewer"])
     # nothing after geometry reads the clip positions; the eye positions
     # only Gouraud (shade_values), Phong (side data) and the extension records
-    need_eye = method.interpolates == "lightness" or method.side_data or method.extension is not None
+    need_eye = (method.interpolates == "lightness" or method.side_data or method.extension is not None
+                or (tex_id is not None and tex_id != NO_TEXTURE))
     tris, win, st = geometry(mesh, model, view, proj, w, h, face_index, need_clip=False,
                              need_eye=need_eye)
     shade = shade_values(method, tris, lighting, local_viewer)
@@ -109,6 +115,14 @@ def node_frame(mesh, cfg: dict, lighting: Lighting, model, view, proj, face_inde
         packed, est = extend(method.extension, packed, win[keep], tris.normal[keep], tris.eye[keep],
                              lighting, local_viewer, v["paramset_layout"])
         st.update(est)
+    if tex_id is not None:                   # + texture record (visa.texture.RECORD)
+        uvv = None
+        if tex_id != NO_TEXTURE:
+            uvv = vertex_uv(tris.eye[keep], tris.source[keep], mesh, view @ model)
+        rec, tst = texture_records(packed, win[keep], uvv, tex_id, v["paramset_layout"],
+                                   v.get("texture_interp", "perspective") == "affine")
+        packed = np.concatenate([packed, rec], axis=1)
+        st.update(tst)
     if sub is not None:                      # per-face stats back to the original faces
         st.update(sub)
         fold_to_parents(st, parent, face_index0, len(mesh0.faces), v["paramset_layout"])

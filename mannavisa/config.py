@@ -153,6 +153,13 @@ def one_of(*choices: str):
     return check
 
 
+def one_of_int(*choices: int):
+    def check(v: int) -> str | None:
+        return None if v in choices else f"must be one of {', '.join(map(str, choices))}, got {_fmt(v)}"
+    check.text = "one of " + "|".join(map(str, choices))  # type: ignore[attr-defined]
+    return check
+
+
 def at_most(n: int):
     def check(v: list) -> str | None:
         return None if len(v) <= n else f"at most {n} entries allowed, got {len(v)}"
@@ -226,6 +233,35 @@ MATERIAL_SCHEMA: dict[str, Key] = {
     "shininess": Key("float", 32.0, ge(0), "specular exponent"),
 }
 
+#: an object's texture and bump map (visa.texture): per object and for the [scene] mesh
+def _png_check(v: str) -> str | None:
+    if v == "checker" or Path(v).suffix.lower() == ".png":
+        return None
+    return f'must be "checker" or a .png path, got {_fmt(v)}'
+
+
+_png_check.text = 'checker or a .png path'  # type: ignore[attr-defined]
+
+
+def _bump_check(v: str) -> str | None:
+    return None if Path(v).suffix.lower() == ".png" else f"must be a .png path (a height map), got {_fmt(v)}"
+
+
+_bump_check.text = "a .png path"  # type: ignore[attr-defined]
+
+TEXTURE_SCHEMA: dict[str, Key] = {
+    "texture": Key("str", None, _png_check, 'texture: "checker" (built in, 64x64) or a .png path; its '
+                   "texel RGB multiplies the shaded RGB (OpenGL modulate); the mesh needs texture "
+                   "coordinates (OBJ vt, PLY u v / s t)", optional=True),
+    "bump": Key("str", None, _bump_check, "height map (.png, its luminance) for bump mapping through the "
+                "reflectance map (visa.shading = reflectance-map)", optional=True),
+    "bump_scale": Key("float", 1.0, between(0, 1000), "bump: normal tilt in radians per unit height "
+                      "difference per texel"),
+    "texture_wrap": Key("str", "repeat", one_of("repeat", "clamp"), "texture coordinates outside [0, 1]"),
+    "texture_filter": Key("str", "nearest", one_of("nearest", "bilinear"),
+                          "texel filter: nearest (1 fetch per pixel) or bilinear (4)"),
+}
+
 #: one keyframe of an object's transform ([[scene.objects.keys]])
 OBJECT_KEY_SCHEMA: dict[str, Key] = {
     "frame": Key("int", REQUIRED, between(0, 100_000), "frame of the key (strictly increasing)"),
@@ -247,6 +283,7 @@ OBJECT_SCHEMA: dict[str, Key] = {
                 items=OBJECT_KEY_SCHEMA),
     "lights": Key("tables", None, at_most(8), "the object's own lights (default: scene.lights)",
                   optional=True, items=LIGHT_SCHEMA),
+    **TEXTURE_SCHEMA,
 }
 
 #: one key of the camera path ([[camera.keys]], manna.camerapath)
@@ -273,6 +310,7 @@ SCHEMA: dict[str, Key] = {
     "scene.saturation": Key("float", 0.8, between(0, 1), "object colour saturation"),
     "scene.transform": Key("mat4", None, None, "model matrix, 4x4 row-major", optional=True),
     "scene.spin_deg_per_frame": Key("float", 0.0, None, "rotation per frame about camera.up through the origin, degrees"),
+    **{f"scene.{k}": v for k, v in TEXTURE_SCHEMA.items()},
     "scene.polygon_pixels": Key("float", 15.0, gt(0), "mean on-screen polygon size, pixels: sizes the triangles of a built-in scene (ignored for a .obj/.ply mesh)"),
     **{f"scene.material.{k}": v for k, v in MATERIAL_SCHEMA.items()},
     "scene.lights": Key("tables", [{"direction": [1.0, 1.0, 1.0], "color": [1.0, 1.0, 1.0]}],
@@ -319,6 +357,14 @@ SCHEMA: dict[str, Key] = {
                                     "FIFO per controller", "writes", "frame buffer", lo=1, hi=8)),
     "visa.fcm_bits": Key("int", 8, between(1, 16), "frame counter memory bits per pixel (sec. 5)",
                          prov=Prov("paper", "sec. 5: 'a 8-bit frame counter memory (FCM)'", "bits", "Z-filter")),
+    "visa.texture_interp": Key("str", "perspective", one_of("perspective", "affine"),
+                               "texture coordinates: perspective-correct (a divide per pixel) or affine "
+                               "(cheaper, wrong under perspective)"),
+    "visa.texture_banks": Key("int", 4, one_of_int(1, 2, 4), "texture memory banks (texel column/row "
+                              "parity interleave; a bilinear 2x2 footprint hits 4 banks once)"),
+    "visa.t_texel": Key("float", 20e-9, ge(0), "texture memory read, s per fetch and bank (a pixel whose "
+                        "fetches take longer than visa.t_pixel stalls the pipeline)"),
+    "visa.texture_memory_kb": Key("int", 4096, between(1, 1 << 20), "texture memory, KiB (32-bit texels)"),
     "visa.t_pixel": Key("float", 20e-9, ge(0), "pipeline clock per pixel, s (50 MHz; FCM init of 1/255 of 1280x1024 in ~0.1 ms, sec. 5)",
                         prov=Prov("derived", "sec. 5: the FCM segment (1/255 of 1280 x 1024 = 5,140 entries) "
                                   "is initialised in '0.1 ms', one entry per clock: 0.1 ms / 5,140 = "
@@ -608,7 +654,8 @@ def _check_camera_keys(cfg: dict, explicit: set[str]):
 #: [scene] keys of the single-mesh form, which [[scene.objects]] replaces
 SINGLE_MESH_KEYS = ("scene.mesh", "scene.hue", "scene.saturation", "scene.transform",
                     "scene.spin_deg_per_frame", "scene.material.ka", "scene.material.kd",
-                    "scene.material.ks", "scene.material.shininess")
+                    "scene.material.ks", "scene.material.shininess",
+                    *(f"scene.{k}" for k in TEXTURE_SCHEMA))
 
 
 def _check_objects(cfg: dict, explicit: set[str]):
@@ -705,8 +752,44 @@ def _check_channels(cfg: dict, explicit: set[str]):
     return _check_view_channels(cfg, explicit)
 
 
+def _check_textures(cfg: dict, explicit: set[str]):
+    """Texture files readable PNGs of at least 1x1, the shading able to
+    take them, the texture memory large enough (visa.texture)."""
+    from visa.errors import TextureError
+    from visa.texture import TextureMemory, height_of, image_of
+    sc = cfg["scene"]
+    objs = sc["objects"] or [sc]
+    shading_ = cfg["visa"]["shading"]
+    for i, o in enumerate(objs):
+        pre = f"scene.objects[{i}]." if sc["objects"] else "scene."
+        where = ("scene.objects",) if sc["objects"] else ()
+        for k, read in (("texture", image_of), ("bump", height_of)):
+            if o.get(k):
+                if shading_ in ("fast-phong", "polar-angle", "dirty-phong"):
+                    return (where + ("visa.shading", pre + k),
+                            f"{pre}{k}: visa.shading {shading_} takes no texture (its parameter sets carry "
+                            "another extension record or are subdivided); use reflectance-map, gouraud "
+                            "or phong")
+                try:
+                    read(o[k])
+                except TextureError as e:
+                    return (where + (pre + k,), f"{pre}{k}: {e}")
+        if o.get("bump") and shading_ != "reflectance-map":
+            return (where + ("visa.shading", pre + "bump"),
+                    f"{pre}bump: bump mapping tilts the reflectance map's address: it needs visa.shading "
+                    f"reflectance-map, got {shading_}")
+    if cfg["system"].get("setup") == "dedicated" and any(o.get("texture") or o.get("bump") for o in objs):
+        return (("system.setup",), "system.setup: the dedicated setup processor takes no textured "
+                                   "objects (its vertex records carry no texture coordinates)")
+    try:
+        TextureMemory(cfg)
+    except TextureError as e:
+        return (("visa.texture_memory_kb",), str(e))
+    return None
+
+
 CHECKS: list[Callable[[dict, set[str]], Any]] = [_check_camera, _check_camera_keys, _check_objects,
-                                                  _check_channels]
+                                                  _check_channels, _check_textures]
 
 
 # --- coercion -----------------------------------------------------------------
@@ -927,6 +1010,15 @@ def _build(raw: dict, source: str, overrides: Iterable[str] | None,
                 raise _err(f"{where}: scene.objects[{i}].mesh: no mesh file {_fmt(o['mesh'])} "
                            f"(looked in {_places(looked)})")
             o["mesh"] = found
+    for i, o in enumerate(scene["objects"] or [scene]):
+        for k in ("texture", "bump"):
+            if o.get(k) and o[k] != "checker":
+                key = f"scene.objects[{i}].{k}" if scene["objects"] else f"scene.{k}"
+                src = flat.get("scene.objects" if scene["objects"] else f"scene.{k}", (None, source))[1]
+                found, looked = _resolve_mesh(o[k], base_dir, src.startswith("--set "))
+                if found is None:
+                    raise _err(f"{src}: {key}: no texture file {_fmt(o[k])} (looked in {_places(looked)})")
+                o[k] = found
 
     explicit = set(flat)
     for check in CHECKS:

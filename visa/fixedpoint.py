@@ -127,3 +127,43 @@ def fcm_segments(fcm_bits: int) -> int:
 def sat_range(bits: int) -> tuple[int, int]:
     """Signed range of a `bits`-wide two's-complement register."""
     return -(1 << (bits - 1)), (1 << (bits - 1)) - 1
+
+# --- texture unit (sec. 7's texture and bump-mapping pipeline; visa.texture) -------
+#: The parameter set's texture record carries three screen-space planes,
+#: each a start value at the plane reference (the centre of pixel (xref, y0))
+#: and x/y increments:
+#:   q = (1/w) / max(1/w over the triangle's vertices): s1.30 in 32 bits, in
+#:       (0, 1] at the vertices.  Normalising per triangle costs nothing
+#:       (only the ratios s/q, t/q matter) and keeps q's 30 fraction bits
+#:       significant: a triangle whose far vertex is 2^10 times farther than
+#:       its near one still has 20 significant bits of q there.
+#:   s = (u - u_off) q, t = (v - v_off) q: s7.24 in 32 bits.  u_off, v_off
+#:       (i16, in the record) are floor(min u), floor(min v) of the triangle,
+#:       so |s|, |t| < 128 whatever the mesh's coordinates: a triangle may
+#:       span up to 127 repeats of its texture; 24 fraction bits give s to
+#:       2^-24 of the texture, below 1/16 texel of the largest (4096-texel)
+#:       texture after the divide by q >= 2^-8.
+#: The planes are evaluated directly at each pixel, start + dy (row - y0) +
+#: dx (x - xref), exact in the 64-bit accumulator (the 32-bit increments
+#: times 13-bit offsets need 45 bits), so every pixel's value is a function
+#: of the record alone, like the z and normal planes.
+TEX_Q_FRAC_BITS = 30
+TEX_ST_FRAC_BITS = 24
+TEX_REG_BITS = 32
+TEX_OFF_BITS = 16
+#: u, v after the per-pixel divide: 16 fraction bits of the texture (a
+#: 4096-texel texture keeps 4 sub-texel bits: the bilinear weights below).
+#: The divide's dividend s << 22 stays within 54 bits.
+TEX_UV_FRAC_BITS = 16
+TEX_DIV_SHIFT = TEX_Q_FRAC_BITS + TEX_UV_FRAC_BITS - TEX_ST_FRAC_BITS
+#: Bilinear weights: 8 bits (u8 of a texel, 0 .. 256 = 1.0); the 2x2 blend
+#: of 8-bit texels by two 8-bit weights is exact in 24 bits, rounded to 8.
+TEX_WEIGHT_BITS = 8
+#: Texels per side of a texture (and of a height map): 1 .. 4096 (12 bits).
+TEX_MAX_SIZE = 4096
+#: Bump mapping: the height map's central differences (s9, in 1/255 of the
+#: height unit) scale, by the texture's bump factor (s15.16, from
+#: bump_scale and the RM size), to a whole number of RM cells added to each
+#: of the two angle indices of the normal shader's RM address (the rm_size
+#: cells per axis span the angle range; visa.normal_shader).
+BUMP_K_FRAC_BITS = 16

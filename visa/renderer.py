@@ -7,10 +7,11 @@ from __future__ import annotations
 
 import numpy as np
 
-from . import extension, paramset
+from . import extension, paramset, texture
 from .errors import ParamsetError
-from .fast.kernel import (C_IDLE_PS, C_HIDDEN, C_PIXELS, C_SCANLINES, C_SCREENED, C_STALL_PS, C_TRIS,
-                          C_WRITTEN, C_ZCMP, C_ZSKIP, N_COUNTERS, render_batch)
+from .fast.kernel import (C_IDLE_PS, C_HIDDEN, C_PIXELS, C_SCANLINES, C_SCREENED, C_STALL_PS,
+                          C_TEX_STALL_PS, C_TEXELS, C_TRIS, C_WRITTEN, C_ZCMP, C_ZSKIP, N_COUNTERS,
+                          render_batch)
 from .fast.normal_shader import atan_runs
 from .framebuffer import BANKS, SEQUENCES, FrameBuffer
 from .hls import HLSTable
@@ -25,6 +26,9 @@ _NO_SIDE = np.zeros((1, 3, 9))
 _NO_COEF = np.zeros((0, 1, 2, 6), np.int64)
 _NO_VDIR = np.zeros((0, 3))
 _NO_SPEC = np.zeros(1)
+_NO_TEX = np.zeros(0, np.int64)
+_NO_TOFF = np.zeros((0, 2), np.int64)
+_NO_TPL = np.zeros((0, 3, 3), np.int64)
 
 RM_SLOTS = 8
 PS = 1e-12
@@ -83,6 +87,11 @@ class VisaRenderer:
         self.slot_lighting = None
         self.frame = 0
         self.rm_entries_loaded = 0
+        # the texture unit (visa.texture): its memory holds the scene's
+        # textures from the start (loaded with the config, like the tables)
+        self.tex = texture.TextureMemory(cfg)
+        self.tex_affine = v.get("texture_interp", "perspective") == "affine"
+        self.t_texel = int(round(float(v.get("t_texel", v["t_pixel"])) / PS))
 
     # -- host interface -------------------------------------------------
     @property
@@ -139,9 +148,12 @@ class VisaRenderer:
         if fields is not None:
             f = fields
         elif np.ndim(packed) == 2 and packed.shape[1] > paramset.record_size(self.layout):
-            base, ext = extension.split_records(packed, self.layout)     # modes 3/4
+            base, ext = extension.split_records(packed, self.layout)     # modes 3/4, texture
             f = paramset.unpack(base, self.layout)
-            f["ext"] = ext
+            if texture.is_texture_ext(ext):
+                f["tex"] = texture.split(ext)
+            else:
+                f["ext"] = ext
         else:
             f = paramset.unpack_fast(packed, self.layout)
         n = len(f["ctrl"])
@@ -157,7 +169,7 @@ class VisaRenderer:
             idle = 0
             for a, b in zip(cut[:-1], cut[1:]):
                 regs = self.slot_lighting[int(rmi[a])]
-                sub = {k: v[a:b] for k, v in f.items()}
+                sub = {k: (tuple(x[a:b] for x in v) if k == "tex" else v[a:b]) for k, v in f.items()}
                 self._render(sub, modes[a:b], None if side is None else side[a:b],
                              None if gate is None else gate[a:b], regs)
                 idle += self.last_idle
@@ -189,6 +201,10 @@ class VisaRenderer:
         reached = np.full(n, -1, np.int64) if gate is None else np.array(gate, np.int64)
         hues = f["hue"] * (360.0 / 65536.0)
         sats = f["sat"] / 255.0
+        tid, toff, tpl = f["tex"] if "tex" in f else (_NO_TEX, _NO_TOFF, _NO_TPL)
+        if len(tid) and int(tid.max()) >= len(self.tex.desc):
+            raise ParamsetError(f"texture id {int(tid.max())} of {len(self.tex.desc)} textures in the "
+                                "texture memory")
         self.t = render_batch(
             ctrl, f["y0"], f["n1"], f["n2"], f["xref"], f["xl"], f["xr"], f["xm"],
             f["dxlu"], f["dxru"], f["dxll"], f["dxrl"], f["z"], f["dzdx"], f["dzdy"],
@@ -202,7 +218,8 @@ class VisaRenderer:
             self.zn_k, reached,
             self.atan_runs, self.atan_centre_hi,
             self.t_si, self.t_zc, self.si_ring, self.si_state, self.shade,
-            np.ascontiguousarray(f["transp"], np.int64))
+            np.ascontiguousarray(f["transp"], np.int64),
+            tid, toff, tpl, self.tex.words, self.tex.desc, self.tex_affine, self.tex.banks, self.t_texel)
         self.last_idle = int(self.counters[C_IDLE_PS])
         self.last_reached = reached
         self.counters[C_IDLE_PS] = 0
@@ -276,6 +293,8 @@ class VisaRenderer:
             "pipeline_drain_s": drain * PS,
             "rm_entries_loaded": self.rm_entries_loaded,
             "rm_cells_addressed": int(self.rm_touch.sum()),
+            "texels_fetched": int(c[C_TEXELS]),
+            "texture_stall_s": int(c[C_TEX_STALL_PS]) * PS,
         }
         self.rm_touch[:] = 0
         self.counters[:] = 0

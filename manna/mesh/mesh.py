@@ -23,11 +23,17 @@ class Mesh:
     normals: np.ndarray    # (V, 3) float64, unit length
     faces: np.ndarray      # (F, 3) int32, counter-clockwise = front
     name: str
+    #: texture coordinates per face corner (F, 3, 2) float64 (u, v; OBJ's
+    #: convention, (0, 0) the image's lower-left), or None: kept per corner
+    #: so that reading them changes neither the vertices nor the normals
+    uv: np.ndarray | None = None
 
     def __post_init__(self):
         self.positions = np.ascontiguousarray(self.positions, dtype=np.float64).reshape(-1, 3)
         self.normals = np.ascontiguousarray(self.normals, dtype=np.float64).reshape(-1, 3)
         self.faces = np.ascontiguousarray(self.faces, dtype=np.int32).reshape(-1, 3)
+        if self.uv is not None:
+            self.uv = np.ascontiguousarray(self.uv, dtype=np.float64).reshape(-1, 3, 2)
 
     @classmethod
     def empty(cls, name: str) -> "Mesh":
@@ -58,9 +64,11 @@ class Mesh:
         a = m[:3, :3]
         n = self.normals @ np.linalg.inv(a)  # == (inv(a).T @ n.T).T
         faces = self.faces.copy()
+        uv = self.uv
         if np.linalg.det(a) < 0:
             faces = faces[:, ::-1].copy()
-        return Mesh(p, _unit_or_default(n), faces, self.name)
+            uv = None if uv is None else uv[:, ::-1].copy()
+        return Mesh(p, _unit_or_default(n), faces, self.name, uv)
 
 
 # --------------------------------------------------------------------------
@@ -117,9 +125,10 @@ def fan_triangles(counts: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return np.stack([s, s + i, s + i + 1], axis=1), poly
 
 
-def finish_mesh(name, positions, faces, file_normals=None):
+def finish_mesh(name, positions, faces, file_normals=None, uv=None):
     """The Mesh a reader returns: the file's normals where they are usable,
-    area-weighted vertex normals elsewhere (and for files without any)."""
+    area-weighted vertex normals elsewhere (and for files without any);
+    uv: texture coordinates per face corner, or None."""
     if len(faces) == 0:
         return Mesh.empty(name)
     computed = vertex_normals(positions, faces)
@@ -127,7 +136,7 @@ def finish_mesh(name, positions, faces, file_normals=None):
         normals = computed
     else:
         normals = _unit_or_default(file_normals, computed)
-    return Mesh(positions, normals, faces, name)
+    return Mesh(positions, normals, faces, name, uv)
 
 
 def read_mesh_bytes(path: Path) -> bytes:

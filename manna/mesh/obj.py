@@ -1,4 +1,6 @@
-"""Wavefront OBJ reader: v, vn, f (every index form); polygons are fanned.
+"""Wavefront OBJ reader: v, vt, vn, f (every index form); polygons are fanned.
+Texture coordinates (vt u [v [w]]) are kept per face corner when every
+corner of the file's faces names one (Mesh.uv).
 
 Errors: ``MeshError`` naming the file and the line.
 """
@@ -113,7 +115,7 @@ def load_obj(path) -> Mesh:
 
     vtok, vline = [], []
     ntok, nline = [], []
-    tline = []
+    tline, ttok = [], []
     ftok, fcount, fline = [], [], []
     slashed = False
     # tight loop: per-face bookkeeping is only the line number; the counts
@@ -144,6 +146,9 @@ def load_obj(path) -> Mesh:
             ntok += parts[1:4]
             nline.append(ln)
         elif key == "vt":
+            if len(parts) < 2:
+                raise MeshError(f"{path}:{ln}: texture coordinate needs at least u, got none")
+            ttok += [parts[1], parts[2] if len(parts) > 2 else "0"]
             tline.append(ln)
         elif key not in _OBJ_IGNORED:
             shown = key if len(key) <= 20 else key[:20] + "..."
@@ -179,10 +184,13 @@ def load_obj(path) -> Mesh:
     vcount = before(vline) if neg.any() else np.full(len(vi), nv)
     vidx = _obj_resolve(path, vi, vcount, nv, corner_line, "vertex")
 
-    if has_vt is not None and has_vt.any():  # validated only; texture is unused
+    corner_uv = None
+    if has_vt is not None and has_vt.any():
         sel = np.flatnonzero(has_vt)
         ti = _obj_ints(path, [split[k][1] for k in sel], corner_line[sel], "texture")
-        _obj_resolve(path, ti, before(tline, sel), nvt, corner_line[sel], "texture")
+        ti = _obj_resolve(path, ti, before(tline, sel), nvt, corner_line[sel], "texture")
+        if len(sel) == len(vidx):
+            corner_uv = _obj_floats(path, ttok, tline, 2, "texture coordinate")[ti]
     nidx = None
     if has_vn is not None and has_vn.any():
         sel = np.flatnonzero(has_vn)
@@ -192,8 +200,9 @@ def load_obj(path) -> Mesh:
             nidx = ni
 
     tri, _ = fan_triangles(counts)
+    uv = None if corner_uv is None else corner_uv[tri]
     if nidx is None:  # some corner lacks a normal: compute them all
-        return finish_mesh(name, positions, vidx[tri].astype(np.int32))
+        return finish_mesh(name, positions, vidx[tri].astype(np.int32), uv=uv)
     # de-index: each distinct (position, normal) pair is one output vertex
     key = vidx * nvn + nidx
     uniq, inv = np.unique(key, return_inverse=True)
@@ -201,4 +210,4 @@ def load_obj(path) -> Mesh:
         raise MeshError(f"{path}: too many vertices ({len(uniq)})")
     inv = inv.reshape(-1)
     return finish_mesh(name, positions[uniq // nvn], inv[tri].astype(np.int32),
-                   normals[uniq % nvn])
+                   normals[uniq % nvn], uv)

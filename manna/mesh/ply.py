@@ -426,4 +426,14 @@ def _load_ply(path) -> Mesh:
         shown = int(flat[k]) if flat.dtype.kind != "f" else f"{flat[k]:g}"
         raise fwhere(i, f"vertex index {shown} out of range ({len(positions)} vertices)")
     tri, _ = fan_triangles(counts)
-    return finish_mesh(name, positions, flat.astype(np.int32)[tri], normals)
+    faces = flat.astype(np.int32)[tri]
+    uv = None       # texture coordinates: vertex properties u v (or s t)
+    for a, b in (("u", "v"), ("s", "t"), ("texture_u", "texture_v")):
+        if all(vert.prop(c) is not None and not vert.prop(c).is_list for c in (a, b)):
+            tc = np.stack([np.asarray(vcols[c], dtype=np.float64) for c in (a, b)], axis=1)
+            fin = np.isfinite(tc).all(axis=1)
+            if not fin.all():
+                raise vwhere(int(np.argmin(fin)), "non-finite texture coordinate")
+            uv = tc[faces]
+            break
+    return finish_mesh(name, positions, faces, normals, uv)

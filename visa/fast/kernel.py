@@ -44,6 +44,7 @@ from .framebuffer import bank_write
 from .methods import lightness12, phong_pixel, spec_lookup
 from .normal_shader import at_least, cell_miss, path16
 from .scanline import lower_part_edges, span_ends, z_index
+from .texture import modulate, tex_pixel
 
 ZN_MIN = fx.ZN_MIN
 RM_ONE = fx.RM_ONE
@@ -53,8 +54,8 @@ POLAR_PATH_FRAC = fx.POLAR_PATH_FRAC_BITS
 
 # counter slots
 C_PIXELS, C_WRITTEN, C_ZCMP, C_ZSKIP, C_HIDDEN, C_SCANLINES, C_STALL_PS, C_TRIS, C_IDLE_PS, \
-    C_SCREENED = range(10)
-N_COUNTERS = 10
+    C_SCREENED, C_TEXELS, C_TEX_STALL_PS = range(12)
+N_COUNTERS = 12
 
 
 # ---- the control word of a parameter set (visa.paramset ctrl bits)
@@ -79,7 +80,8 @@ def render_batch(ctrl, y0a, n1a, n2a, xrefa, xla, xra, xma, dxlua, dxrua, dxlla,
                  side, lights, lcols, mat, local_viewer, hues, sats, coef, vdir, spec,
                  bank_plain, t_tri, t_scan, t_pix, t_fbw, t_bank, bank_ring, bank_head, bank_last,
                  t_now, counters, rm_touch, zn_k, gate, runs, centre_hi,
-                 t_si, t_zc, si_ring, si_state, shade, transp):
+                 t_si, t_zc, si_ring, si_state, shade, transp,
+                 tex_id, tex_off, tex_planes, tex_words, tex_desc, tex_affine, tex_banks, t_texel):
     """Render parameter sets [0, len(ctrl)); returns the VISA time (ps).
 
     width: the frame buffer's row pitch (full-display addresses: the bank
@@ -101,7 +103,13 @@ def render_batch(ctrl, y0a, n1a, n2a, xrefa, xla, xra, xma, dxlua, dxrua, dxlla,
     RGB pipeline's colour and the frame-buffer colour write are skipped;
     visibility, counters and every time are the same).  transp: each
     parameter set's transparency byte (visa.screendoor: the pixels its
-    mask removes are neither z-tested nor written)."""
+    mask removes are neither z-tested nor written).
+    Texture unit (visa.texture; visa.fast.texture): tex_id[k] the texture
+    id of parameter set k, or -1 (untextured); tex_off (N, 2), tex_planes
+    (N, 3, 3) its record; tex_words, tex_desc the texture memory; a
+    textured visible pixel's fetches take their time beside the pixel
+    clock, the excess over t_pix stalls the pipeline (C_TEX_STALL_PS).
+    A batch without textures passes tex_id of length 0."""
     t = t_now                # the PCC's clock
     si_t = si_state[0]       # the SI's clock
     si_hd = si_state[1]
@@ -140,6 +148,11 @@ def render_batch(ctrl, y0a, n1a, n2a, xrefa, xla, xra, xma, dxlua, dxrua, dxlla,
     c_scan = 0
     c_stall = 0
     c_door = 0
+    c_texel = 0
+    c_tstall = 0
+    any_tex = tex_id.shape[0] > 0
+    bcount = np.zeros(4, np.int64)
+    tr, tg, tb, bd1, bd2 = 255, 255, 255, 0, 0
     for k in range(ctrl.shape[0]):
         mode, rmi, half, coloured, long_left, ztest, zwrite, rgbwrite = ctrl_bits(ctrl[k])
         col = colour[k]
@@ -163,6 +176,7 @@ def render_batch(ctrl, y0a, n1a, n2a, xrefa, xla, xra, xma, dxlua, dxrua, dxlla,
         nm0, nm1, nm2 = na[k, 0], na[k, 1], na[k, 2]
         dnx0, dnx1, dnx2 = dndxa[k, 0], dndxa[k, 1], dndxa[k, 2]
         door = level(transp[k])      # screen-door mask level 0..16
+        tid = tex_id[k] if any_tex else -1
         fast_phong = mode == MODE_FAST_PHONG
         if fast_phong:
             for l in range(ncoef):
@@ -228,6 +242,16 @@ def render_batch(ctrl, y0a, n1a, n2a, xrefa, xla, xra, xma, dxlua, dxrua, dxlla,
                             if zwrite:
                                 zmem[p] = zi
                                 fcm[p] = fc
+                            if tid >= 0:
+                                # the texture unit, beside the RGB pipeline
+                                tr, tg, tb, bd1, bd2, nf, tps = tex_pixel(
+                                    tex_words, tex_desc, tid, tex_planes[k], tex_off[k, 0], tex_off[k, 1],
+                                    x, row, xref, y0a[k], tex_affine, mode == MODE_RM, tex_banks,
+                                    t_texel, bcount)
+                                c_texel += nf
+                                if tps > t_pix:
+                                    t += tps - t_pix
+                                    c_tstall += tps - t_pix
                             if shade:
                                 if mode == MODE_RM:
                                     xn = path16(v0)
@@ -258,6 +282,11 @@ def render_batch(ctrl, y0a, n1a, n2a, xrefa, xla, xra, xma, dxlua, dxrua, dxlla,
                                                                   centre_hi, centre)
                                         s2c = sg
                                     i2 = rm_size - 1 - p2c if sg else p2c
+                                    if tid >= 0:
+                                        # bump: the height gradient tilts the two
+                                        # angles (visa.texture), whole RM cells
+                                        i1 = min(max(i1 - bd1, 0), rm_size - 1)
+                                        i2 = min(max(i2 - bd2, 0), rm_size - 1)
                                     rm_touch[i2, i1] = 1     # cells a lazy RM must fill
                                     if coloured:
                                         cr = hls[col, min(rms[rmi, i2, i1], RM_ONE), 0]
@@ -332,6 +361,10 @@ def render_batch(ctrl, y0a, n1a, n2a, xrefa, xla, xra, xma, dxlua, dxrua, dxlla,
                                         for ch in range(3):
                                             rgb[ch] = hls[col, lv, ch]
                                     cr, cg, cb = rgb[0], rgb[1], rgb[2]
+                                if tid >= 0:      # OpenGL's modulate
+                                    cr = modulate(cr, tr)
+                                    cg = modulate(cg, tg)
+                                    cb = modulate(cb, tb)
                                 if rgbwrite:
                                     color[half, p, 0] = cr
                                     color[half, p, 1] = cg
@@ -369,6 +402,8 @@ def render_batch(ctrl, y0a, n1a, n2a, xrefa, xla, xra, xma, dxlua, dxrua, dxlla,
     counters[C_SCANLINES] += c_scan
     counters[C_STALL_PS] += c_stall
     counters[C_SCREENED] += c_door
+    counters[C_TEXELS] += c_texel
+    counters[C_TEX_STALL_PS] += c_tstall
     si_state[0] = si_t
     si_state[1] = si_hd
     return t
