@@ -48,8 +48,10 @@ TOP_KEYS: dict[str, tuple[str, str]] = {
     "pixels_written": ("integer", "pixels written into the frame buffers, all frames and channels"),
     "bottleneck": ("string", "the busiest resource: `link`, `manna`, `setup`, `compositing`, `visa`, "
                              "`frame-buffer` (the VISA "
-                             "stalls on the banks more than half its busy time), or `none` (no work); "
-                             "render models only `visa` and `frame-buffer`"),
+                             "stalls on the banks more than half its busy time), `texture` (the VISA "
+                             "waits for its texture memory more than half its busy time: the texture "
+                             "unit is its limiting stage), or `none` (no work); "
+                             "render models only `visa`, `frame-buffer` and `texture`"),
     "utilization": ("table", "`link`, `visa`, `manna`, `setup`, `compositing`: busy fraction of the "
                              "busiest of each (null where not modeled: render's `link` and `manna`; "
                              "`setup` without system.setup = dedicated; `compositing` without "
@@ -166,6 +168,10 @@ CHANNEL_KEYS: dict[str, tuple[str, str]] = {
     "pipeline_drain_s": ("both", "time the 20-stage RGB pipeline took to drain at the frame's end, s"),
     "rm_entries_loaded": ("both", "reflectance-map entries loaded into the VISA"),
     "rm_cells_addressed": ("both", "distinct reflectance-map cells the pixels addressed"),
+    "texels_fetched": ("both", "texels the texture unit read (nearest 1, bilinear 4, bump 4 more per "
+                               "textured visible pixel; visa.texture)"),
+    "texture_stall_s": ("both", "time the pipeline waited for the texture memory (a pixel's fetches "
+                                "longer than visa.t_pixel), s"),
     "rm_entries_computed": ("render", "reflectance-map entries computed for the frame"),
     "rm_loads": ("both", "reflectance maps loaded into the channel's RM slots (see `per_frame[].rm_loads`)"),
     "rm_reloads": ("both", "of those, maps loaded between material phases (a frame drawing more maps "
@@ -203,6 +209,8 @@ def bottleneck(cand: dict, visa: list[dict], work: bool) -> str:
         worst = max(visa, key=lambda v: v["busy"])
         if worst["fb_stall"] > 0.5 * worst["busy"]:
             bott = "frame-buffer"
+        elif worst.get("texture_stall", 0.0) > 0.5 * worst["busy"]:
+            bott = "texture"
     return bott
 
 
@@ -222,7 +230,8 @@ def render_stats(cfg: dict, names: list[str], per_channel_frames: list[dict], me
             busy[n] += st["visa_time_s"]
             stall[n] += st["fb_stall_s"]
         n = int(sum(st["parameter_sets"] for st in fst.values()))
-        fv = [{"busy": st["visa_time_s"] / t if t else 0.0, "fb_stall": st["fb_stall_s"] / t if t else 0.0}
+        fv = [{"busy": st["visa_time_s"] / t if t else 0.0, "fb_stall": st["fb_stall_s"] / t if t else 0.0,
+               "texture_stall": st["texture_stall_s"] / t if t else 0.0}
               for st in fst.values()]
         per_frame.append({"frame": f, "virtual_time_s": t, "parameter_sets": n,
                           "rm_entries": int(sum(st["rm_entries_computed"] for st in fst.values())),

@@ -22,7 +22,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from . import paramset
+from . import paramset, texture
 from .errors import ParamsetError
 from .renderer import PS, VisaRenderer
 from .state import as_float
@@ -242,7 +242,9 @@ class _Sources:
             side = None if s0["side"] is None else self._all("side", lambda s: s["side"])[idx]
             return fields, side, gate
         fields = paramset.unpack_fast(self._all("base", lambda s: s.base), s0.layout, check=False, rows=idx)
-        if s0.ext is not None:
+        if texture.is_texture_ext(s0.ext):        # texture records (visa.texture)
+            fields.update(texture.fields_of(self._all("ext", lambda s: s.ext)[idx]))
+        elif s0.ext is not None:
             fields["ext"] = self._all("ext", lambda s: s.ext)[idx]
         side = None if s0.side is None else self._all("side", lambda s: s.side)[idx]
         return fields, side, gate

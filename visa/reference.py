@@ -34,6 +34,7 @@ import numpy as np
 from . import extension
 from . import fixedpoint as fx
 from . import paramset as ps
+from . import texture
 from .framebuffer import BANKS, FrameBuffer, bank_of
 from .hls import table_row
 from .normal_shader import atan_table, normal_initializer, path16, rm_address
@@ -49,7 +50,8 @@ PS = 1e-12
 GOURAUD_SHIFT = fx.N_FRAC_BITS - fx.RM_BITS
 
 COUNTER_KEYS = ("parameter_sets", "scanlines", "pixels_generated", "pixels_written",
-                "pixels_hidden", "pixels_screened", "z_comparisons", "z_comparisons_skipped")
+                "pixels_hidden", "pixels_screened", "z_comparisons", "z_comparisons_skipped",
+                "texels_fetched")
 
 
 def gouraud_level(acc: int) -> int:
@@ -228,6 +230,11 @@ class ReferenceVisa:
         self.rm_entries_loaded = 0
         self.counts = dict.fromkeys(COUNTER_KEYS, 0)
         self.frame = 0
+        # the texture unit (visa.texture)
+        self.tex = texture.TextureMemory(cfg)
+        self.tex_affine = v.get("texture_interp", "perspective") == "affine"
+        self.t_texel = int(round(float(v.get("t_texel", v["t_pixel"])) / PS))
+        self.tex_stall_ps = 0
 
     # -- host interface -------------------------------------------------
     def set_region(self, x0: int, y0: int, x1: int, y1: int):
@@ -252,18 +259,26 @@ class ReferenceVisa:
         """Packed rows (modes 3/4: each parameter set followed by its
         extension record) or fields (the extension bytes in fields["ext"]);
         returns the batch's VISA time in ps."""
+        tex = None
         if fields is not None:
             f, ext = fields, fields.get("ext")
+            if "tex_id" in fields:
+                tex = (fields["tex_id"], fields["tex_off"], fields["tex_planes"])
         else:
             base, ext = extension.split_records(packed, self.layout)
             f = ps.unpack(base, self.layout)
+            if texture.is_texture_ext(ext):
+                tex, ext = texture.split(ext), None
         if ext is not None and len(f["ctrl"]):
             ext = np.asarray(ext, np.uint8).reshape(len(f["ctrl"]), -1)
         t0 = self.t
         for k in range(len(f["ctrl"])):
             p = {name: (tuple(int(c) for c in f[name][k]) if f[name].ndim > 1 else int(f[name][k]))
                  for name in ps.FIELDS}
-            self._triangle(p, None if side is None else side[k], self._ext(p, ext, k))
+            tx = None
+            if tex is not None and tex[0][k] >= 0:
+                tx = (int(tex[0][k]), int(tex[1][k][0]), int(tex[1][k][1]), tex[2][k].tolist())
+            self._triangle(p, None if side is None else side[k], self._ext(p, ext, k), tx)
         return self.t - t0
 
     def _ext(self, p: dict, ext, k: int):
@@ -290,11 +305,13 @@ class ReferenceVisa:
         self.si_t = self.t
         self.fb.swap()
         st = dict(self.counts)
-        st.update({"fb_stall_s": self.stall_ps * PS, "fcm_init_entries": init_entries,
+        st.update({"fb_stall_s": self.stall_ps * PS, "texture_stall_s": self.tex_stall_ps * PS,
+                   "fcm_init_entries": init_entries,
                    "fcm_init_s": init_entries * self.t_pix * PS, "pipeline_drain_s": drain * PS,
                    "rm_entries_loaded": self.rm_entries_loaded})
         self.counts = dict.fromkeys(COUNTER_KEYS, 0)
         self.stall_ps = 0
+        self.tex_stall_ps = 0
         self.rm_entries_loaded = 0
         self.frame += 1
         return st
@@ -306,7 +323,7 @@ class ReferenceVisa:
             self._rows[key] = table_row(hue, sat)
         return self._rows[key]
 
-    def _triangle(self, p: dict, sd, ext=None):
+    def _triangle(self, p: dict, sd, ext=None, tx=None):
         ctrl = p["ctrl"]
         mode = ctrl & ps.MODE_MASK
         rmi = (ctrl >> ps.RM_SHIFT) & 7
@@ -344,7 +361,19 @@ class ReferenceVisa:
                     self.counts["pixels_screened"] += 1
                     self.counts["pixels_hidden"] += 1
                 elif self._z_test(row * W + x, z, ztest, zwrite):
-                    rgb = self._shade(mode, n, rmi, coloured, row_rgb, x, row, sd, p, ext)
+                    tpix = None
+                    if tx is not None:       # the texture unit, beside the RGB pipeline
+                        tpix = texture.pixel(self.tex.words, self.tex.desc, tx[0], tx[3], tx[1], tx[2],
+                                             x, row, p["xref"], p["y0"], self.tex_affine,
+                                             mode == MODE_RM, self.tex.banks, self.t_texel)
+                        self.counts["texels_fetched"] += tpix[5]
+                        if tpix[6] > self.t_pix:
+                            self.t += tpix[6] - self.t_pix
+                            self.tex_stall_ps += tpix[6] - self.t_pix
+                    rgb = self._shade(mode, n, rmi, coloured, row_rgb, x, row, sd, p, ext,
+                                      None if tpix is None else tpix[3:5])
+                    if tpix is not None:     # OpenGL's modulate
+                        rgb = [texture.modulate(int(rgb[c]), tpix[c]) for c in range(3)]
                     if rgb_write:
                         self.fb.color[half, row * W + x] = rgb
                     self._bank_write(x, row)
@@ -387,9 +416,12 @@ class ReferenceVisa:
             zf.fcm[pix] = zf.fc
         return vis
 
-    def _shade(self, mode, n, rmi, coloured, row_rgb, x, row, sd, p, ext):
+    def _shade(self, mode, n, rmi, coloured, row_rgb, x, row, sd, p, ext, bump=None):
         if mode == MODE_RM:
             j, i = rm_address(n, self.atan_tab, self.rm_size, self.atan_bits)
+            if bump is not None:     # the bump tilt of the two angles, whole cells
+                i = min(max(i - bump[0], 0), self.rm_size - 1)
+                j = min(max(j - bump[1], 0), self.rm_size - 1)
             # 12-bit entries: a larger word reads as full lightness
             if coloured:
                 return [row_rgb[min(int(self.rms[rmi + c, j, i]), fx.RM_ONE), c] for c in range(3)]

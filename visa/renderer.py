@@ -151,7 +151,7 @@ class VisaRenderer:
             base, ext = extension.split_records(packed, self.layout)     # modes 3/4, texture
             f = paramset.unpack(base, self.layout)
             if texture.is_texture_ext(ext):
-                f["tex"] = texture.split(ext)
+                f.update(texture.fields_of(ext))
             else:
                 f["ext"] = ext
         else:
@@ -169,7 +169,7 @@ class VisaRenderer:
             idle = 0
             for a, b in zip(cut[:-1], cut[1:]):
                 regs = self.slot_lighting[int(rmi[a])]
-                sub = {k: (tuple(x[a:b] for x in v) if k == "tex" else v[a:b]) for k, v in f.items()}
+                sub = {k: v[a:b] for k, v in f.items()}
                 self._render(sub, modes[a:b], None if side is None else side[a:b],
                              None if gate is None else gate[a:b], regs)
                 idle += self.last_idle
@@ -201,7 +201,10 @@ class VisaRenderer:
         reached = np.full(n, -1, np.int64) if gate is None else np.array(gate, np.int64)
         hues = f["hue"] * (360.0 / 65536.0)
         sats = f["sat"] / 255.0
-        tid, toff, tpl = f["tex"] if "tex" in f else (_NO_TEX, _NO_TOFF, _NO_TPL)
+        if "tex_id" in f:
+            tid, toff, tpl = (np.ascontiguousarray(f[k], np.int64) for k in ("tex_id", "tex_off", "tex_planes"))
+        else:
+            tid, toff, tpl = _NO_TEX, _NO_TOFF, _NO_TPL
         if len(tid) and int(tid.max()) >= len(self.tex.desc):
             raise ParamsetError(f"texture id {int(tid.max())} of {len(self.tex.desc)} textures in the "
                                 "texture memory")

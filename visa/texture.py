@@ -368,6 +368,13 @@ def split(ext: np.ndarray):
     return np.ascontiguousarray(tex), np.ascontiguousarray(off), np.ascontiguousarray(planes)
 
 
+def fields_of(ext: np.ndarray) -> dict:
+    """The texture records as parameter-set fields: tex_id (M,), tex_off
+    (M, 2), tex_planes (M, 3, 3), int64 (split, checked)."""
+    tid, off, planes = split(ext)
+    return {"tex_id": tid, "tex_off": off, "tex_planes": planes}
+
+
 def is_texture_ext(ext) -> bool:
     """Extension bytes (M, E) are texture records (by size and first type byte)."""
     return ext is not None and ext.ndim == 2 and ext.shape[1] == RECORD_BYTES and (

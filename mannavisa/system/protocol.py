@@ -11,7 +11,7 @@ import numpy as np
 from network.errors import WireError
 from network.host import wire
 from network.host.wire import decode_envelope, encode_envelope
-from visa import extension, paramset
+from visa import extension, paramset, texture
 from visa.errors import ParamsetError
 from visa.shading import EXTENDED_MODES, MODE_FAST_PHONG, MODE_PHONG
 
@@ -188,7 +188,9 @@ class PsetStream:
 
     def fields(self) -> dict:
         f = paramset.unpack_fast(self.base, self.layout, check=False)
-        if self.ext is not None:
+        if texture.is_texture_ext(self.ext):
+            f.update(texture.fields_of(self.ext))
+        elif self.ext is not None:
             f["ext"] = self.ext
         return f
 
@@ -210,7 +212,9 @@ def payload_of(env, sender: str, rm_size: int, layout: str):
         try:
             base, ext = _split(arr, layout)
             ctrl = _check_records(base, layout)
-            if ext is not None:
+            if texture.is_texture_ext(ext):
+                texture.split(ext)      # the texture records' headers and checksums
+            elif ext is not None:
                 # fast-phong / polar-angle: the extension record rides behind
                 # each parameter set; validate it now (all or nothing)
                 modes = np.unique(paramset.mode_of(ctrl))

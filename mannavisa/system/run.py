@@ -719,7 +719,8 @@ class Run:
         fr_link = max((busy for _, _, busy in sched["links"]), default=0.0) / t if t > 0 else 0.0
         fr_visa = max((s["busy_s"] for s in chst.values()), default=0.0) / t if t > 0 else 0.0
         fr_manna = manna_end / t if t > 0 else 0.0
-        fr_v = [{"busy": st["busy_s"] / t, "fb_stall": st["fb_stall_s"] / t} if t > 0 else
+        fr_v = [{"busy": st["busy_s"] / t, "fb_stall": st["fb_stall_s"] / t,
+                 "texture_stall": st["texture_stall_s"] / t} if t > 0 else
                 {"busy": 0.0, "fb_stall": 0.0} for st in chst.values()]
         cand = {"link": fr_link, "visa": fr_visa, "manna": fr_manna,
                 "setup": (max(fr_setup.values(), default=0.0) / t if t > 0 else 0.0)
