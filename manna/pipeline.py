@@ -17,6 +17,7 @@ import numpy as np
 
 from visa.shading import METHODS, ShadingMethod
 from visa.state import copy_into
+from visa.texture import NO_TEXTURE
 
 from .extend import extend, polar_angles
 from .fast.geometry import geometry_fast
@@ -80,7 +81,6 @@ def node_frame(mesh, cfg: dict, lighting: Lighting, model, view, proj, face_inde
     textured scene the object's texture id (visa.texture.NO_TEXTURE:
     none), each parameter set then carries a texture record
     (manna.texsetup); None: an untextured scene, no record."""
-    from visa.texture import NO_TEXTURE
     d, v = cfg["display"], cfg["visa"]
     w, h = int(d["width"]), int(d["height"])
     method = METHODS[v["shading"]]

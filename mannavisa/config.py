@@ -36,6 +36,8 @@ from visa import fixedpoint as fx
 from visa import shading
 from visa.framebuffer import BANKS
 from visa.renderer import RM_SLOTS
+from visa.errors import TextureError
+from visa.texture import TextureMemory, height_of, image_of
 
 __all__ = [
     "SCHEMA", "LIGHT_SCHEMA", "CHECKS", "Key", "Prov", "FIXED", "REQUIRED", "BUILTIN_MESHES",
@@ -755,8 +757,6 @@ def _check_channels(cfg: dict, explicit: set[str]):
 def _check_textures(cfg: dict, explicit: set[str]):
     """Texture files readable PNGs of at least 1x1, the shading able to
     take them, the texture memory large enough (visa.texture)."""
-    from visa.errors import TextureError
-    from visa.texture import TextureMemory, height_of, image_of
     sc = cfg["scene"]
     objs = sc["objects"] or [sc]
     shading_ = cfg["visa"]["shading"]
