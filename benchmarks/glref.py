@@ -107,6 +107,16 @@ void main() {
 }
 """ % MAX_LIGHTS
 
+# the textured program (a scene with scene.texture, visa.texture): the
+# texture coordinates as a perspective-correct varying, the texel's RGB
+# multiplying the shaded RGB (GL's modulate), no mipmaps
+TEX_VERTEX_SHADER = VERTEX_SHADER.replace("in vec3 in_nrm;", "in vec3 in_nrm;\nin vec2 in_uv;\nout vec2 v_uv;") \
+    .replace("v_nrm = u_nmat * in_nrm;", "v_nrm = u_nmat * in_nrm;\n    v_uv = in_uv;")
+TEX_FRAGMENT_SHADER = FRAGMENT_SHADER.replace("in vec3 v_nrm;", "in vec3 v_nrm;\nin vec2 v_uv;\nuniform sampler2D u_tex;") \
+    .replace("hls_channel(lum.b, u_hue - 120.0), 1.0);",
+             "hls_channel(lum.b, u_hue - 120.0), 1.0);\n    f_color.rgb *= texture(u_tex, v_uv).rgb;")
+assert TEX_VERTEX_SHADER != VERTEX_SHADER and TEX_FRAGMENT_SHADER != FRAGMENT_SHADER
+
 _CTX = None
 _AVAILABLE = None
 
@@ -144,10 +154,15 @@ class GLReference:
     """Offscreen framebuffer (RGBA8 + depth24, no MSAA), the program and
     one uploaded mesh.  draw() renders a frame; read() returns it."""
 
-    def __init__(self, width: int, height: int):
+    def __init__(self, width: int, height: int, textured: bool = False):
         self.ctx = _context()
         self.width, self.height = int(width), int(height)
-        self.prog = self.ctx.program(vertex_shader=VERTEX_SHADER, fragment_shader=FRAGMENT_SHADER)
+        self.textured = bool(textured)
+        self.tex = None
+        if self.textured:
+            self.prog = self.ctx.program(vertex_shader=TEX_VERTEX_SHADER, fragment_shader=TEX_FRAGMENT_SHADER)
+        else:
+            self.prog = self.ctx.program(vertex_shader=VERTEX_SHADER, fragment_shader=FRAGMENT_SHADER)
         self.color_rb = self.ctx.renderbuffer((self.width, self.height), components=4, dtype="f1")
         self.depth_rb = self.ctx.depth_renderbuffer((self.width, self.height))  # DEPTH_COMPONENT24
         self.fbo = self.ctx.framebuffer(color_attachments=[self.color_rb], depth_attachment=self.depth_rb)
@@ -164,6 +179,19 @@ class GLReference:
         self.n_indices = int(mesh.faces.size)
         if self.n_indices == 0:
             return
+        if self.textured:
+            # texture coordinates are per face corner (manna Mesh.uv): one
+            # vertex per corner
+            f = mesh.faces.reshape(-1)
+            data = np.empty((len(f), 8), np.float32)
+            data[:, :3] = mesh.positions[f]
+            data[:, 3:6] = mesh.normals[f]
+            data[:, 6:] = mesh.uv.reshape(-1, 2)
+            self.vbo = self.ctx.buffer(data.tobytes())
+            self.ibo = self.ctx.buffer(np.arange(len(f), dtype=np.uint32).tobytes())
+            self.vao = self.ctx.vertex_array(self.prog, [(self.vbo, "3f 3f 2f", "in_pos", "in_nrm", "in_uv")],
+                                             index_buffer=self.ibo, index_element_size=4)
+            return
         data = np.empty((mesh.n_vertices, 6), np.float32)
         data[:, :3] = mesh.positions
         data[:, 3:] = mesh.normals
@@ -171,6 +199,21 @@ class GLReference:
         self.ibo = self.ctx.buffer(np.ascontiguousarray(mesh.faces, np.uint32).tobytes())
         self.vao = self.ctx.vertex_array(self.prog, [(self.vbo, "3f 3f", "in_pos", "in_nrm")],
                                          index_buffer=self.ibo, index_element_size=4)
+
+    def set_texture(self, img, wrap: str = "repeat", filt: str = "nearest"):
+        """img (h, w, 3) uint8, row 0 the image's top (OBJ: v = 0 at the
+        bottom, GL's first row); no mipmaps."""
+        import moderngl
+        if self.tex is not None:
+            self.tex.release()
+        h, w = img.shape[:2]
+        data = np.ascontiguousarray(np.asarray(img, np.uint8)[::-1])
+        self.tex = self.ctx.texture((w, h), 3, data.tobytes(), alignment=1)
+        f = moderngl.NEAREST if filt == "nearest" else moderngl.LINEAR
+        self.tex.filter = (f, f)
+        self.tex.repeat_x = self.tex.repeat_y = wrap == "repeat"
+        self.tex.use(0)
+        self._set("u_tex", 0)
 
     def set_frame(self, cfg: dict, model, view, proj):
         """Matrices, lights (to eye space by the view's rotation), material, colour."""
@@ -229,18 +272,23 @@ class GLReference:
         return np.ascontiguousarray(img[:, :, :3]), img[:, :, 3] > 0
 
     def release(self):
-        for o in (self.vao, self.vbo, self.ibo, self.fbo, self.color_rb, self.depth_rb, self.prog):
+        for o in (self.vao, self.vbo, self.ibo, self.fbo, self.color_rb, self.depth_rb, self.prog, self.tex):
             if o is not None:
                 o.release()
 
 
 def render_mesh(cfg: dict, mesh, model, view, proj):
-    """One frame of `mesh` under (model, view, proj): (rgb, mask)."""
+    """One frame of `mesh` under (model, view, proj): (rgb, mask); a scene
+    with scene.texture through the textured program."""
     d = cfg["display"]
-    gl = GLReference(d["width"], d["height"])
+    sc = cfg["scene"]
+    gl = GLReference(d["width"], d["height"], textured=bool(sc.get("texture")))
     try:
         gl.set_mesh(mesh)
         gl.set_frame(cfg, model, view, proj)
+        if gl.textured:
+            from visa.texture import image_of
+            gl.set_texture(image_of(sc["texture"]), sc["texture_wrap"], sc["texture_filter"])
         gl.draw()
         return gl.read()
     finally:

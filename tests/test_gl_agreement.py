@@ -193,3 +193,42 @@ def test_phong_spinning_frame_matches_gl(tmp_path):
     """model_at: the second frame of a spinning torus."""
     cfg = make_cfg("torus", "offaxis", "phong", extra={"scene": {"spin_deg_per_frame": 25.0}})
     check(cfg, PSNR_PHONG_MIN, tmp_path, frames=2)
+
+
+# --- textured (visa.texture) ------------------------------------------------------
+
+def _textured_inputs(tmp_path):
+    """A UV sphere (tests/test_texture.py's generator), a noise texture and
+    an oblique 4x-repeated plane: generated, no file outside the repo."""
+    from PIL import Image
+    from test_texture import plane_obj, uv_sphere_obj
+    uv_sphere_obj(tmp_path / "s.obj", 32, 16)
+    plane_obj(tmp_path / "p.obj", 4.0)
+    rng = np.random.default_rng(7)
+    Image.fromarray(rng.integers(0, 256, (24, 40, 3)).astype(np.uint8)).save(tmp_path / "n.png")
+    return tmp_path
+
+
+TEX_CASES = [("s.obj", "checker", "close"), ("s.obj", "n.png", "offaxis"), ("s.obj", "n.png", "close"),
+             ("p.obj", "n.png", "oblique")]
+
+
+@pytest.mark.parametrize("mesh,tex,camera", TEX_CASES)
+@pytest.mark.parametrize("mode,psnr_min", [("phong", 35.0), ("reflectance-map", 35.0)])
+@pytest.mark.parametrize("filt", ["nearest", "bilinear"])
+def test_textured_matches_gl(mesh, tex, camera, mode, psnr_min, filt, tmp_path):
+    """Textured Phong (and the reflectance-map's) against llvmpipe with the
+    same texture: perspective-correct, no mipmaps, the same filter; the
+    issue's target: PSNR >= 35 dB with the same coverage."""
+    d = _textured_inputs(tmp_path)
+    cams = dict(CAMERAS, oblique={"camera": {"eye": [0.0, -2.2, 0.9], "target": [0.0, 0.2, 0.0],
+                                             "near": 0.3}})
+    cfg_d = {"scene": {"mesh": str(d / mesh), "texture": tex if tex == "checker" else str(d / tex),
+                       "texture_filter": filt},
+             "display": {"width": 320, "height": 256}, "visa": {"shading": mode}}
+    if mode == "reflectance-map":
+        cfg_d["visa"]["local_viewer"] = False
+    for sec, vals in cams[camera].items():
+        cfg_d.setdefault(sec, {}).update(vals)
+    r = check(config_from_dict(cfg_d, source=f"<{mesh} {tex} {camera}>"), psnr_min, tmp_path)
+    assert r["union"] > 2000
