@@ -32,16 +32,24 @@ def _uv_sphere(n: int, radius=1.0, center=(0.0, 0.0, 0.0)):
     def rv(i, j):  # ring i (0 = nearest the top), slice j (wraps)
         return 1 + i * m + (j % m)
 
+    def tc(i, j):  # texture coordinates of ring i (-1 top pole, n - 1 bottom), slice j (unwrapped)
+        return np.stack([np.asarray(j, np.float64) / m,
+                         np.broadcast_to(1.0 - (np.asarray(i, np.float64) + 1) / n, np.shape(j))], axis=-1)
+
     j = np.arange(m)
     faces = [np.stack([np.full(m, top), rv(0, j), rv(0, j + 1)], axis=1)]
+    uv = [np.stack([tc(-1, j + 0.5), tc(0, j), tc(0, j + 1)], axis=1)]
     if n > 2:
         i, jj = np.meshgrid(np.arange(n - 2), j, indexing="ij")
         i, jj = i.ravel(), jj.ravel()
         a, b, c, d = rv(i, jj), rv(i + 1, jj), rv(i + 1, jj + 1), rv(i, jj + 1)
         faces += [np.stack([a, b, c], axis=1), np.stack([a, c, d], axis=1)]
+        ta, tb, tc_, td = tc(i, jj), tc(i + 1, jj), tc(i + 1, jj + 1), tc(i, jj + 1)
+        uv += [np.stack([ta, tb, tc_], axis=1), np.stack([ta, tc_, td], axis=1)]
     faces.append(np.stack([np.full(m, bot), rv(n - 2, j + 1), rv(n - 2, j)], axis=1))
+    uv.append(np.stack([tc(n - 1, j + 0.5), tc(n - 2, j + 1), tc(n - 2, j)], axis=1))
     pos = nrm * radius + np.asarray(center, dtype=np.float64)
-    return pos, nrm.copy(), np.concatenate(faces)
+    return pos, nrm.copy(), np.concatenate(faces), np.concatenate(uv)
 
 
 def _torus(n: int):
@@ -63,7 +71,12 @@ def _torus(n: int):
 
     a, b, c, d = vid(i, j), vid(i + 1, j), vid(i + 1, j + 1), vid(i, j + 1)
     faces = np.concatenate([np.stack([a, b, c], 1), np.stack([a, c, d], 1)])
-    return pos, nrm, faces
+
+    def tc(a_, b_):     # (around the y axis, around the tube), unwrapped
+        return np.stack([a_ / nu, b_ / nv], axis=-1).astype(np.float64)
+    ta, tb, tc_, td = tc(i, j), tc(i + 1, j), tc(i + 1, j + 1), tc(i, j + 1)
+    uv = np.concatenate([np.stack([ta, tb, tc_], 1), np.stack([ta, tc_, td], 1)])
+    return pos, nrm, faces, uv
 
 
 def _triangles_at(name: str, n: int) -> int:
@@ -95,22 +108,25 @@ def make_builtin_fixed(name: str, resolution: int) -> Mesh:
     _check_name(name)
     n = int(min(max(int(resolution), _MIN_RES), _max_resolution(name)))
     if name == "sphere":
-        pos, nrm, faces = _uv_sphere(n)
+        pos, nrm, faces, uv = _uv_sphere(n)
     elif name == "torus":
-        pos, nrm, faces = _torus(n)
+        pos, nrm, faces, uv = _torus(n)
     else:
         parts = []
         off = 0
         for y in (-1, 0, 1):
             for x in (-1, 0, 1):
-                p, q, f = _uv_sphere(n, _SPHERES_RADIUS,
-                                     (x * _SPHERES_SPACING, y * _SPHERES_SPACING, 0.0))
-                parts.append((p, q, f + off))
+                p, q, f, t = _uv_sphere(n, _SPHERES_RADIUS,
+                                        (x * _SPHERES_SPACING, y * _SPHERES_SPACING, 0.0))
+                parts.append((p, q, f + off, t))
                 off += len(p)
         pos = np.concatenate([p[0] for p in parts])
         nrm = np.concatenate([p[1] for p in parts])
         faces = np.concatenate([p[2] for p in parts])
-    return Mesh(pos, nrm, faces.astype(np.int32), name)
+        uv = np.concatenate([p[3] for p in parts])
+    # texture coordinates per corner (sphere: longitude / 360 deg, latitude
+    # from the bottom pole; torus: around the axis, around the tube)
+    return Mesh(pos, nrm, faces.astype(np.int32), name, uv)
 
 
 def mean_visible_area(mesh: Mesh, mvp, width: int, height: int) -> tuple[float, int]:
