@@ -364,10 +364,14 @@ def run_study(cfg: dict, out_dir, frames: int = 1, progress: bool = False, viewe
         for r in transparency_rows(vcfg, frames, flip, mesh):
             r["viewer"] = viewer
             rows.append(r)
+        # texture: its own front (the texture unit's methods against each other)
+        for r in texture_rows(vcfg, frames, flip):
+            r["viewer"] = viewer
+            rows.append(r)
         if bar is not None:
             bar.update(1)
     for viewer in viewers:
-        sel = [r for r in rows if r["viewer"] == viewer and r["method"] != "screen-door"]
+        sel = [r for r in rows if r["viewer"] == viewer and r["method"] not in ("screen-door", "texture")]
         err = [(-r["psnr_db"] if math.isfinite(r["psnr_db"]) else -1e9) for r in sel]
         for key, col in (("hw_ops_per_frame", "pareto_hw"), ("wall_s_per_frame", "pareto_wall")):
             front = pareto([r[key] for r in sel], err)
@@ -375,7 +379,8 @@ def run_study(cfg: dict, out_dir, frames: int = 1, progress: bool = False, viewe
                 r[col] = bool(f)
     _write_csv(out / "results.csv", rows, COLUMNS, cfg)
     _write_csv(out / "results-frames.csv", frame_rows, list(frame_rows[0]) if frame_rows else [], cfg)
-    chart_pareto(rows, out / "pareto.png", viewers)
+    chart_pareto([r for r in rows if r["method"] != "texture"], out / "pareto.png", viewers)
+    chart_pareto([r for r in rows if r["method"] == "texture"], out / "pareto-texture.png", viewers)
     result = {"rows": rows}
     if figure7_size:
         result["figure7"] = figure7(cfg, out, size=figure7_size, bar=bar)
@@ -734,3 +739,163 @@ def z_resolution(depth, near: float, far: float):
     step at that depth can z-fight; > 2 steps apart always resolve."""
     d = np.asarray(depth, np.float64)
     return (far - near) * d * d / (far * near * fx.Z_FAR)
+
+
+# --------------------------------------------------------------------------
+# texture (visa.texture): affine against perspective-correct, nearest
+# against bilinear, on their own error-against-cost front
+
+#: modeled operations of the texture unit, per textured pixel and per
+#: parameter set (added to the shading method's; every operation 1):
+#: per pixel the planes (perspective q, s, t: 3 adds; affine s, t: 2), the
+#: divides (perspective 2, affine 0), the fetches (nearest 1, bilinear 4),
+#: the blend (bilinear: 2 weights, 3 channels x (4 mul + 3 add) = 23),
+#: modulate 3; per parameter set the setup of the planes (perspective
+#: 3 planes, affine 2, each ~12: 2 differences, 2 products, 1 divide and the
+#: reference point, twice) and the record's 12 words.
+TEXTURE_COST = {("perspective", "pixel"): 3 + 2 + 3, ("affine", "pixel"): 2 + 3,
+                ("nearest", "pixel"): 1, ("bilinear", "pixel"): 4 + 23,
+                ("perspective", "polygon"): 3 * 12 + 12, ("affine", "polygon"): 2 * 12 + 12}
+#: the study's texture: the built-in checker, repeated 4 x 2 over the sphere
+TEXTURE_REPEAT = 4.0
+TEXTURE_KNOBS = (("perspective", "nearest"), ("perspective", "bilinear"), ("affine", "nearest"),
+                 ("affine", "bilinear"))
+
+
+def texture_ops(interp: str, filt: str, textured_pixels: int, psets: int) -> int:
+    return int(textured_pixels * (TEXTURE_COST[(interp, "pixel")] + TEXTURE_COST[(filt, "pixel")])
+               + psets * TEXTURE_COST[(interp, "polygon")])
+
+
+def reference_uv(cfg: dict, scene: Scene, frame: int = 0):
+    """Float64 texture coordinates at every pixel centre of channel 0's
+    frame: the scene's front-facing triangles rasterised in window space
+    (the centre inside, nearest screen-linear depth), u, v interpolated
+    perspective-correct from the vertices (barycentrics / w).  Returns
+    (uv (H, W, 2), covered (H, W))."""
+    from manna.channels import channels
+    from manna.pipeline import geometry
+    from manna.texsetup import vertex_uv
+    w, h = int(cfg["display"]["width"]), int(cfg["display"]["height"])
+    ch = channels(cfg)[0]
+    view, proj = camera_at(cfg, frame) if cfg["camera"].get("keys") else (ch.view, ch.proj)
+    zbuf = np.full((h, w), np.inf)
+    uvimg = np.zeros((h, w, 2))
+    for o, model in zip(scene.objects, scene.models(cfg, frame)):
+        tris, win, _ = geometry(o.mesh, model, view, proj, w, h)
+        uv = vertex_uv(tris.eye, tris.source, o.mesh, view @ model)
+        for k in range(len(win)):
+            x, y, z, iw = win[k, :, 0], win[k, :, 1], win[k, :, 2], win[k, :, 3]
+            area = (x[1] - x[0]) * (y[2] - y[0]) - (x[2] - x[0]) * (y[1] - y[0])
+            if not area < 0:                 # back-facing or degenerate (y-down window)
+                continue
+            x0, x1 = max(int(np.floor(x.min())), 0), min(int(np.ceil(x.max())), w)
+            y0, y1 = max(int(np.floor(y.min())), 0), min(int(np.ceil(y.max())), h)
+            if x0 >= x1 or y0 >= y1:
+                continue
+            px, py = np.meshgrid(np.arange(x0, x1) + 0.5, np.arange(y0, y1) + 0.5)
+            b1 = ((px - x[0]) * (y[2] - y[0]) - (x[2] - x[0]) * (py - y[0])) / area
+            b2 = ((x[1] - x[0]) * (py - y[0]) - (px - x[0]) * (y[1] - y[0])) / area
+            b0 = 1.0 - b1 - b2
+            inside = (b0 >= 0) & (b1 >= 0) & (b2 >= 0)
+            zz = b0 * z[0] + b1 * z[1] + b2 * z[2]
+            sub = zbuf[y0:y1, x0:x1]
+            win_ = inside & (zz < sub)
+            if not win_.any():
+                continue
+            p0, p1, p2 = b0 * iw[0], b1 * iw[1], b2 * iw[2]
+            s = p0 + p1 + p2
+            for c in range(2):
+                val = (p0 * uv[k, 0, c] + p1 * uv[k, 1, c] + p2 * uv[k, 2, c]) / s
+                uvimg[y0:y1, x0:x1, c][win_] = val[win_]
+            sub[win_] = zz[win_]
+    return uvimg, np.isfinite(zbuf)
+
+
+def sample_float(img: np.ndarray, uv: np.ndarray, filt: str, wrap: str = "repeat") -> np.ndarray:
+    """Float64 texel values (..., 3) in [0, 255] at uv (..., 2): OBJ's
+    convention (v up from the image's bottom, texel centres at (i + 0.5) / w)."""
+    h, w = img.shape[:2]
+    U, V = uv[..., 0] * w, uv[..., 1] * h
+
+    def fix(i, n):
+        return np.mod(i, n) if wrap == "repeat" else np.clip(i, 0, n - 1)
+    t = img.astype(np.float64)
+    if filt == "nearest":
+        i, j = fix(np.floor(U).astype(np.int64), w), fix(np.floor(V).astype(np.int64), h)
+        return t[h - 1 - j, i]
+    U, V = U - 0.5, V - 0.5
+    i0, j0 = np.floor(U).astype(np.int64), np.floor(V).astype(np.int64)
+    fu, fv = (U - i0)[..., None], (V - j0)[..., None]
+    out = 0.0
+    for dj, wv in ((0, 1 - fv), (1, fv)):
+        for di, wu in ((0, 1 - fu), (1, fu)):
+            out = out + t[h - 1 - fix(j0 + dj, h), fix(i0 + di, w)] * wu * wv
+    return out
+
+
+def texture_study_cfg(cfg: dict, interp: str = "perspective", filt: str = "bilinear") -> dict:
+    """The study's config, the scene a built-in sphere with the checker
+    (phong shading, so the texture unit's error is alone in the difference)."""
+    c = with_settings(cfg, visa__shading="phong", visa__texture_interp=interp)
+    c["scene"]["objects"] = []
+    c["scene"]["mesh"] = "sphere"
+    c["scene"].update(texture="checker", texture_filter=filt, texture_wrap="repeat", bump=None)
+    return c
+
+
+def _repeat_uv(scene: Scene, k: float):
+    for o in scene.objects:
+        if o.mesh.uv is not None:
+            o.mesh.uv = o.mesh.uv * np.array([k, k / 2])
+
+
+def texture_rows(cfg: dict, frames: int = 1, flip: bool = False) -> list[dict]:
+    """Affine against perspective-correct and nearest against bilinear:
+    each render (phong shading plus the texture unit) against one float64
+    reference (the phong render, untextured, times the texture sampled
+    bilinearly, in float, at the float64 perspective-correct texture
+    coordinates; OpenGL's modulate in float), over the pixels both cover.
+    Nearest's error is then its reconstruction error, affine's its
+    interpolation error.  Each row's
+    cost: the phong render's modeled operations plus TEXTURE_COST."""
+    base = texture_study_cfg(cfg)
+    view0, proj0 = calibration_camera(base)
+    scene = build_scene(base, view0, proj0)
+    _repeat_uv(scene, TEXTURE_REPEAT)
+    from visa.texture import checker
+    tex = checker()
+    plain = copy.deepcopy(base)
+    plain["scene"]["texture"] = None
+    plain_scene = build_scene(plain, view0, proj0)
+    phong = render_run(plain, frames, plain_scene)
+    uvs = [reference_uv(base, scene, f) for f in range(frames)]
+    rows = []
+    for interp, filt in TEXTURE_KNOBS:
+        pcfg = texture_study_cfg(cfg, interp, filt)
+        run = render_run(pcfg, frames, scene)
+        _min_wall(run, pcfg, frames, scene)
+        ms, ops = [], []
+        for fr, ph, (uv, cov) in zip(run.frames, phong.frames, uvs):
+            ref = np.clip(np.rint(ph.image.astype(np.float64) * sample_float(tex, uv, "bilinear") / 255.0),
+                          0, 255)
+            ref = ref.astype(np.uint8)
+            ms.append(mt.compare(ref, fr.image, cov & ph.coverage, fr.coverage, flip=flip))
+            ops.append(fr.stats["ops"] + texture_ops(interp, filt, fr.stats["pixels_written"],
+                                                     fr.stats["parameter_sets"]))
+        mm = _mean_metrics(ms)
+        st = [f.stats for f in run.frames]
+        rows.append({
+            "method": "texture", "knob": f"{interp} {filt}",
+            "psnr_db": mm["psnr"], "flip": mm["flip"], "displacement_px": mm["displacement"],
+            "psnr_box4_db": math.nan,
+            "hw_ops_per_frame": float(np.mean(ops)),
+            "link_bytes_per_frame": float(np.mean([s["link_bytes"] for s in st])),
+            "wall_s_per_frame": float(np.mean([f.wall_s for f in run.frames])),
+            "parameter_sets": float(np.mean([s["parameter_sets"] for s in st])),
+            "pixels": float(np.mean([s["pixels_generated"] for s in st]))})
+    err = [-r["psnr_db"] for r in rows]
+    for key, col in (("hw_ops_per_frame", "pareto_hw"), ("wall_s_per_frame", "pareto_wall")):
+        for r, f in zip(rows, pareto([r[key] for r in rows], err)):
+            r[col] = bool(f)
+    return rows
