@@ -10,7 +10,6 @@ coordinates (mannavisa.studies.accuracy.reference_uv, sample_float)."""
 from __future__ import annotations
 
 import numpy as np
-import pytest
 
 from manna.objects import build_scene
 from manna.scene import calibration_camera
@@ -65,7 +64,6 @@ def plane_error(tmp_path, tilt: float, interp: str) -> float:
     return mt.psnr(ref, fr.image, both)
 
 
-@pytest.mark.slow
 def test_affine_error_grows_with_depth_range(tmp_path):
     r = [depth_ratio(t) for t in TILTS]
     assert r == sorted(r) and r[0] > 1.2 and r[-1] > 2.1       # the depth range grows

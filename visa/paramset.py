@@ -52,6 +52,11 @@ shader's own path width) and drops the header; the ``wide`` layout
 (128 bytes) widens z to 64 bits and adds a 16-byte texture extension
 (VISA+).  They exist for the bandwidth studies; only ``default`` is what
 the paper's system carried.
+
+Textured scenes (visa.texture): each parameter set is followed by a
+48-byte texture record (header, texture id, the integer offsets of u
+and v, q, s, t and their x and y increments), 96 + 48 = 144 bytes in the
+default layout; an untextured scene's parameter sets carry none: 96.
 """
 from __future__ import annotations
 
