@@ -26,7 +26,6 @@ _NO_SIDE = np.zeros((1, 3, 9))
 _NO_COEF = np.zeros((0, 1, 2, 6), np.int64)
 _NO_VDIR = np.zeros((0, 3))
 _NO_SPEC = np.zeros(1)
-_NO_TEX = np.zeros(0, np.int64)
 _NO_TOFF = np.zeros((0, 2), np.int64)
 _NO_TPL = np.zeros((0, 3, 3), np.int64)
 
@@ -204,8 +203,8 @@ class VisaRenderer:
         if "tex_id" in f:
             tid, toff, tpl = (np.ascontiguousarray(f[k], np.int64) for k in ("tex_id", "tex_off", "tex_planes"))
         else:
-            tid, toff, tpl = _NO_TEX, _NO_TOFF, _NO_TPL
-        if len(tid) and int(tid.max()) >= len(self.tex.desc):
+            tid, toff, tpl = None, _NO_TOFF, _NO_TPL     # the kernel without the texture unit
+        if tid is not None and len(tid) and int(tid.max()) >= len(self.tex.desc):
             raise ParamsetError(f"texture id {int(tid.max())} of {len(self.tex.desc)} textures in the "
                                 "texture memory")
         self.t = render_batch(

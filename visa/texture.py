@@ -98,8 +98,18 @@ DESC_COLS = 9
 # --------------------------------------------------------------------------
 # PNG images
 
-@functools.lru_cache(maxsize=64)
 def _read_png(path: str) -> np.ndarray:
+    """The file's texels, cached by path, size and modification time."""
+    try:
+        st = Path(path).stat()
+        key = (st.st_size, st.st_mtime_ns)
+    except OSError:
+        key = None
+    return _read_png_cached(str(path), key)
+
+
+@functools.lru_cache(maxsize=64)
+def _read_png_cached(path: str, _key) -> np.ndarray:
     p = Path(path)
     try:
         head = p.read_bytes()[:33]

@@ -55,6 +55,7 @@ from visa.shading import METHODS
 from ..output import write_csv
 from ..provenance import CSV_COLUMNS, csv_fields
 from ..system.driver import FrameDriver
+from ..system.frames import RunScene
 from . import metrics as mt
 from .charts import chart_envelope, chart_figure7, chart_pareto
 
@@ -777,8 +778,9 @@ def reference_uv(cfg: dict, scene: Scene, frame: int = 0):
     from manna.pipeline import geometry
     from manna.texsetup import vertex_uv
     w, h = int(cfg["display"]["width"]), int(cfg["display"]["height"])
-    ch = channels(cfg)[0]
-    view, proj = camera_at(cfg, frame) if cfg["camera"].get("keys") else (ch.view, ch.proj)
+    name = channels(cfg)[0].name
+    ch = RunScene(cfg).state(frame).chan(name)       # the frame's camera (a path's included)
+    view, proj = ch.view, ch.proj
     zbuf = np.full((h, w), np.inf)
     uvimg = np.zeros((h, w, 2))
     for o, model in zip(scene.objects, scene.models(cfg, frame)):

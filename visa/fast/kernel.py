@@ -109,7 +109,10 @@ def render_batch(ctrl, y0a, n1a, n2a, xrefa, xla, xra, xma, dxlua, dxrua, dxlla,
     (N, 3, 3) its record; tex_words, tex_desc the texture memory; a
     textured visible pixel's fetches take their time beside the pixel
     clock, the excess over t_pix stalls the pipeline (C_TEX_STALL_PS).
-    A batch without textures passes tex_id of length 0."""
+    A batch without textures passes tex_id None: numba prunes the texture
+    branches from that specialisation at compile time (`tex_id is None`
+    on an argument typed none), so the untextured kernel is the one
+    without the unit, not one that tests for it at every pixel."""
     t = t_now                # the PCC's clock
     si_t = si_state[0]       # the SI's clock
     si_hd = si_state[1]
@@ -150,7 +153,6 @@ def render_batch(ctrl, y0a, n1a, n2a, xrefa, xla, xra, xma, dxlua, dxrua, dxlla,
     c_door = 0
     c_texel = 0
     c_tstall = 0
-    any_tex = tex_id.shape[0] > 0
     bcount = np.zeros(4, np.int64)
     tr, tg, tb, bd1, bd2 = 255, 255, 255, 0, 0
     for k in range(ctrl.shape[0]):
@@ -176,7 +178,9 @@ def render_batch(ctrl, y0a, n1a, n2a, xrefa, xla, xra, xma, dxlua, dxrua, dxlla,
         nm0, nm1, nm2 = na[k, 0], na[k, 1], na[k, 2]
         dnx0, dnx1, dnx2 = dndxa[k, 0], dndxa[k, 1], dndxa[k, 2]
         door = level(transp[k])      # screen-door mask level 0..16
-        tid = tex_id[k] if any_tex else -1
+        tid = -1
+        if tex_id is not None:
+            tid = tex_id[k]
         fast_phong = mode == MODE_FAST_PHONG
         if fast_phong:
             for l in range(ncoef):
@@ -242,16 +246,17 @@ def render_batch(ctrl, y0a, n1a, n2a, xrefa, xla, xra, xma, dxlua, dxrua, dxlla,
                             if zwrite:
                                 zmem[p] = zi
                                 fcm[p] = fc
-                            if tid >= 0:
-                                # the texture unit, beside the RGB pipeline
-                                tr, tg, tb, bd1, bd2, nf, tps = tex_pixel(
-                                    tex_words, tex_desc, tid, tex_planes[k], tex_off[k, 0], tex_off[k, 1],
-                                    x, row, xref, y0a[k], tex_affine, mode == MODE_RM, tex_banks,
-                                    t_texel, bcount)
-                                c_texel += nf
-                                if tps > t_pix:
-                                    t += tps - t_pix
-                                    c_tstall += tps - t_pix
+                            if tex_id is not None:
+                                if tid >= 0:
+                                    # the texture unit, beside the RGB pipeline
+                                    tr, tg, tb, bd1, bd2, nf, tps = tex_pixel(
+                                        tex_words, tex_desc, tid, tex_planes[k], tex_off[k, 0], tex_off[k, 1],
+                                        x, row, xref, y0a[k], tex_affine, mode == MODE_RM, tex_banks,
+                                        t_texel, bcount)
+                                    c_texel += nf
+                                    if tps > t_pix:
+                                        t += tps - t_pix
+                                        c_tstall += tps - t_pix
                             if shade:
                                 if mode == MODE_RM:
                                     xn = path16(v0)
@@ -282,11 +287,12 @@ def render_batch(ctrl, y0a, n1a, n2a, xrefa, xla, xra, xma, dxlua, dxrua, dxlla,
                                                                   centre_hi, centre)
                                         s2c = sg
                                     i2 = rm_size - 1 - p2c if sg else p2c
-                                    if tid >= 0:
-                                        # bump: the height gradient tilts the two
-                                        # angles (visa.texture), whole RM cells
-                                        i1 = min(max(i1 - bd1, 0), rm_size - 1)
-                                        i2 = min(max(i2 - bd2, 0), rm_size - 1)
+                                    if tex_id is not None:
+                                        if tid >= 0:
+                                            # bump: the height gradient tilts the two
+                                            # angles (visa.texture), whole RM cells
+                                            i1 = min(max(i1 - bd1, 0), rm_size - 1)
+                                            i2 = min(max(i2 - bd2, 0), rm_size - 1)
                                     rm_touch[i2, i1] = 1     # cells a lazy RM must fill
                                     if coloured:
                                         cr = hls[col, min(rms[rmi, i2, i1], RM_ONE), 0]
@@ -361,10 +367,11 @@ def render_batch(ctrl, y0a, n1a, n2a, xrefa, xla, xra, xma, dxlua, dxrua, dxlla,
                                         for ch in range(3):
                                             rgb[ch] = hls[col, lv, ch]
                                     cr, cg, cb = rgb[0], rgb[1], rgb[2]
-                                if tid >= 0:      # OpenGL's modulate
-                                    cr = modulate(cr, tr)
-                                    cg = modulate(cg, tg)
-                                    cb = modulate(cb, tb)
+                                if tex_id is not None:
+                                    if tid >= 0:      # OpenGL's modulate
+                                        cr = modulate(cr, tr)
+                                        cg = modulate(cg, tg)
+                                        cb = modulate(cb, tb)
                                 if rgbwrite:
                                     color[half, p, 0] = cr
                                     color[half, p, 1] = cg
