@@ -471,3 +471,23 @@ def test_texture_keys_refused_where_they_cannot_work(tmp_path):
     with pytest.raises(ConfigError, match="needs visa.shading reflectance-map"):
         config_from_text(f'[scene]\nmesh = "{tmp_path / "s.obj"}"\nbump = "{tmp_path / "f.png"}"\n'
                          '[visa]\nshading = "gouraud"\n')
+
+
+# ------------------------------------------------------------ study accuracy's texture rows
+def test_study_texture_rows():
+    """Affine against perspective-correct, nearest against bilinear, on
+    their own front against the float64 reference: bilinear perspective
+    is the most accurate and the dearest, affine nearest the cheapest;
+    each cheaper step costs accuracy."""
+    from mannavisa.studies.accuracy import texture_rows
+    cfg = small_cfg("visa.local_viewer=false", width=160, height=128)
+    rows = {r["knob"]: r for r in texture_rows(cfg, 1)}
+    assert set(rows) == {"perspective nearest", "perspective bilinear", "affine nearest", "affine bilinear"}
+    pb, ab = rows["perspective bilinear"], rows["affine bilinear"]
+    pn, an = rows["perspective nearest"], rows["affine nearest"]
+    assert pb["psnr_db"] > ab["psnr_db"] and pb["psnr_db"] > pn["psnr_db"]
+    assert pb["psnr_db"] > 45.0
+    assert an["hw_ops_per_frame"] < pn["hw_ops_per_frame"] < pb["hw_ops_per_frame"]
+    assert an["hw_ops_per_frame"] < ab["hw_ops_per_frame"] < pb["hw_ops_per_frame"]
+    assert pb["pareto_hw"] and an["pareto_hw"]
+    assert all(r["link_bytes_per_frame"] == 144 * r["parameter_sets"] for r in rows.values())
