@@ -491,3 +491,17 @@ def test_study_texture_rows():
     assert an["hw_ops_per_frame"] < ab["hw_ops_per_frame"] < pb["hw_ops_per_frame"]
     assert pb["pareto_hw"] and an["pareto_hw"]
     assert all(r["link_bytes_per_frame"] == 144 * r["parameter_sets"] for r in rows.values())
+
+
+def test_study_bump_rows():
+    """Bump mapping against none, against the float64 model of the same
+    tilt: the bumped render is close to it, leaving the bumps out is not,
+    and costs fewer operations and link bytes."""
+    from mannavisa.studies.accuracy import bump_rows
+    cfg = small_cfg("visa.local_viewer=false", width=160, height=128)
+    b, n = bump_rows(cfg, 1)
+    assert b["knob"] == "reflectance-map bump" and n["knob"] == "reflectance-map none"
+    assert b["psnr_db"] > 35.0 and n["psnr_db"] < b["psnr_db"] - 10.0
+    assert n["hw_ops_per_frame"] < b["hw_ops_per_frame"]
+    assert n["link_bytes_per_frame"] * 144 == b["link_bytes_per_frame"] * 96
+    assert b["pareto_hw"] and n["pareto_hw"]

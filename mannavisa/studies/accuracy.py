@@ -366,13 +366,13 @@ def run_study(cfg: dict, out_dir, frames: int = 1, progress: bool = False, viewe
             r["viewer"] = viewer
             rows.append(r)
         # texture: its own front (the texture unit's methods against each other)
-        for r in texture_rows(vcfg, frames, flip):
+        for r in texture_rows(vcfg, frames, flip) + bump_rows(vcfg, frames, flip):
             r["viewer"] = viewer
             rows.append(r)
         if bar is not None:
             bar.update(1)
     for viewer in viewers:
-        sel = [r for r in rows if r["viewer"] == viewer and r["method"] not in ("screen-door", "texture")]
+        sel = [r for r in rows if r["viewer"] == viewer and r["method"] not in ("screen-door", "texture", "bump")]
         err = [(-r["psnr_db"] if math.isfinite(r["psnr_db"]) else -1e9) for r in sel]
         for key, col in (("hw_ops_per_frame", "pareto_hw"), ("wall_s_per_frame", "pareto_wall")):
             front = pareto([r[key] for r in sel], err)
@@ -380,8 +380,10 @@ def run_study(cfg: dict, out_dir, frames: int = 1, progress: bool = False, viewe
                 r[col] = bool(f)
     _write_csv(out / "results.csv", rows, COLUMNS, cfg)
     _write_csv(out / "results-frames.csv", frame_rows, list(frame_rows[0]) if frame_rows else [], cfg)
-    chart_pareto([r for r in rows if r["method"] != "texture"], out / "pareto.png", viewers)
+    chart_pareto([r for r in rows if r["method"] not in ("texture", "bump")], out / "pareto.png", viewers)
+    # the texture unit's methods, each pair on its own front against its own float64 reference
     chart_pareto([r for r in rows if r["method"] == "texture"], out / "pareto-texture.png", viewers)
+    chart_pareto([r for r in rows if r["method"] == "bump"], out / "pareto-bump.png", viewers)
     result = {"rows": rows}
     if figure7_size:
         result["figure7"] = figure7(cfg, out, size=figure7_size, bar=bar)
@@ -774,6 +776,13 @@ def reference_uv(cfg: dict, scene: Scene, frame: int = 0):
     (the centre inside, nearest screen-linear depth), u, v interpolated
     perspective-correct from the vertices (barycentrics / w).  Returns
     (uv (H, W, 2), covered (H, W))."""
+    uv, _, cov = reference_raster(cfg, scene, frame)
+    return uv, cov
+
+
+def reference_raster(cfg: dict, scene: Scene, frame: int = 0):
+    """reference_uv and the eye-space normal (not unit), interpolated the
+    same way: (uv (H, W, 2), normal (H, W, 3), covered (H, W))."""
     from manna.channels import channels
     from manna.pipeline import geometry
     from manna.texsetup import vertex_uv
@@ -783,6 +792,8 @@ def reference_uv(cfg: dict, scene: Scene, frame: int = 0):
     view, proj = ch.view, ch.proj
     zbuf = np.full((h, w), np.inf)
     uvimg = np.zeros((h, w, 2))
+    nimg = np.zeros((h, w, 3))
+    nimg[:, :, 2] = 1.0
     for o, model in zip(scene.objects, scene.models(cfg, frame)):
         tris, win, _ = geometry(o.mesh, model, view, proj, w, h)
         uv = vertex_uv(tris.eye, tris.source, o.mesh, view @ model)
@@ -810,8 +821,12 @@ def reference_uv(cfg: dict, scene: Scene, frame: int = 0):
             for c in range(2):
                 val = (p0 * uv[k, 0, c] + p1 * uv[k, 1, c] + p2 * uv[k, 2, c]) / s
                 uvimg[y0:y1, x0:x1, c][win_] = val[win_]
+            nr = tris.normal[k]
+            for c in range(3):
+                val = (p0 * nr[0, c] + p1 * nr[1, c] + p2 * nr[2, c]) / s
+                nimg[y0:y1, x0:x1, c][win_] = val[win_]
             sub[win_] = zz[win_]
-    return uvimg, np.isfinite(zbuf)
+    return uvimg, nimg, np.isfinite(zbuf)
 
 
 def sample_float(img: np.ndarray, uv: np.ndarray, filt: str, wrap: str = "repeat") -> np.ndarray:
@@ -896,6 +911,106 @@ def texture_rows(cfg: dict, frames: int = 1, flip: bool = False) -> list[dict]:
             "wall_s_per_frame": float(np.mean([f.wall_s for f in run.frames])),
             "parameter_sets": float(np.mean([s["parameter_sets"] for s in st])),
             "pixels": float(np.mean([s["pixels_generated"] for s in st]))})
+    err = [-r["psnr_db"] for r in rows]
+    for key, col in (("hw_ops_per_frame", "pareto_hw"), ("wall_s_per_frame", "pareto_wall")):
+        for r, f in zip(rows, pareto([r[key] for r in rows], err)):
+            r[col] = bool(f)
+    return rows
+
+
+
+# --------------------------------------------------------------------------
+# bump mapping against none, against a float64 bumped reference
+
+#: per bumped pixel: 4 height fetches, 2 differences, 2 multiplies, 2
+#: index adds with their clamps, and the u, v the texture unit computes
+BUMP_PIXEL_OPS = 4 + 2 + 2 + 4
+BUMP_SCALE = 3.0
+
+
+def bump_heights(size: int = 64, period: int = 16) -> np.ndarray:
+    """The study's height map: a grid of smooth bumps, (size, size) uint8."""
+    i = np.arange(size)
+    s = np.sin(2 * np.pi * i / period)
+    return np.clip(np.rint(128 + 100 * s[:, None] * s[None, :]), 0, 255).astype(np.uint8)
+
+
+def bump_reference(cfg: dict, scene: Scene, heights: np.ndarray, bump_scale: float, frame: int = 0):
+    """Float64 image of the bumped scene (RM shading's model in float,
+    viewer at infinity): the perspective-correct normal's two angles
+    a1 = atan(xn / zn), a2 = atan(yn / zn), each less bump_scale x the
+    height map's central difference (h in [0, 1], / 2) at the pixel's
+    texel, the normal (tan a1, tan a2, 1) lit by the exact lighting model,
+    HLS -> RGB.  Returns (image uint8, covered)."""
+    from manna.channels import channels
+    from visa.hls import hls_to_rgb, to_u8
+    uv, n, cov = reference_raster(cfg, scene, frame)
+    hh, ww = heights.shape
+    i = np.mod(np.floor(uv[..., 0] * ww).astype(np.int64), ww)
+    j = np.mod(np.floor(uv[..., 1] * hh).astype(np.int64), hh)
+    hf = heights.astype(np.float64) / 255.0
+
+    def at(ii, jj):
+        return hf[hh - 1 - np.mod(jj, hh), np.mod(ii, ww)]
+    g1 = (at(i + 1, j) - at(i - 1, j)) / 2.0
+    g2 = (at(i, j + 1) - at(i, j - 1)) / 2.0
+    zn = np.maximum(n[..., 2], 1e-12)
+    lim = np.pi / 2 - 1e-9
+    a1 = np.clip(np.arctan2(n[..., 0], zn) - bump_scale * g1, -lim, lim)
+    a2 = np.clip(np.arctan2(n[..., 1], zn) - bump_scale * g2, -lim, lim)
+    nb = np.stack([np.tan(a1), np.tan(a2), np.ones_like(a1)], axis=-1)
+    ch = RunScene(cfg).state(frame).chan(channels(cfg)[0].name)
+    lt = Lighting(cfg, ch.view)
+    lum = lt.lightness(nb, np.broadcast_to(np.array([0.0, 0.0, 1.0]), nb.shape))
+    sc = cfg["scene"]
+    h16 = int(round((sc["hue"] % 360.0) / 360.0 * 65536)) & 0xFFFF
+    s8 = int(round(min(max(sc["saturation"], 0.0), 1.0) * 255))
+    hue, sat = h16 * 360.0 / 65536.0, s8 / 255.0
+    rgb = np.stack([hls_to_rgb(hue, lum[..., c], sat)[..., c] for c in range(3)], axis=-1)
+    img = to_u8(rgb)
+    img[~cov] = 0
+    return img, cov
+
+
+def bump_rows(cfg: dict, frames: int = 1, flip: bool = False) -> list[dict]:
+    """Bump mapping against none (reflectance-map shading, viewer at
+    infinity, the built-in sphere with bump_heights()) against the float64
+    bumped reference: what leaving the bumps out costs in accuracy, what
+    they cost in operations (BUMP_PIXEL_OPS per pixel + the texture
+    planes' setup); their own front."""
+    import tempfile
+    from PIL import Image
+    rows = []
+    heights = bump_heights()
+    with tempfile.TemporaryDirectory() as tmp:
+        hp = str(Path(tmp) / "heights.png")
+        Image.fromarray(heights).save(hp)
+        base = with_settings(cfg, visa__shading="reflectance-map", visa__local_viewer=False)
+        base["scene"]["objects"] = []
+        base["scene"].update(mesh="sphere", texture=None, bump=hp, bump_scale=BUMP_SCALE)
+        view0, proj0 = calibration_camera(base)
+        scene = build_scene(base, view0, proj0)
+        refs = [bump_reference(base, scene, heights, BUMP_SCALE, f) for f in range(frames)]
+        plain = copy.deepcopy(base)
+        plain["scene"]["bump"] = None
+        for knob, pcfg in (("bump", base), ("none", plain)):
+            sc = scene if knob == "bump" else build_scene(plain, view0, proj0)
+            run = render_run(pcfg, frames, sc)
+            _min_wall(run, pcfg, frames, sc)
+            ms = [mt.compare(r, fr.image, c, fr.coverage, flip=flip) for (r, c), fr in zip(refs, run.frames)]
+            ops = [fr.stats["ops"] + (fr.stats["pixels_written"] * BUMP_PIXEL_OPS
+                                      + fr.stats["parameter_sets"] * TEXTURE_COST[("perspective", "polygon")]
+                                      if knob == "bump" else 0) for fr in run.frames]
+            mm = _mean_metrics(ms)
+            st = [f.stats for f in run.frames]
+            rows.append({
+                "method": "bump", "knob": f"reflectance-map {knob}",
+                "psnr_db": mm["psnr"], "flip": mm["flip"], "displacement_px": mm["displacement"],
+                "psnr_box4_db": math.nan, "hw_ops_per_frame": float(np.mean(ops)),
+                "link_bytes_per_frame": float(np.mean([s["link_bytes"] for s in st])),
+                "wall_s_per_frame": float(np.mean([f.wall_s for f in run.frames])),
+                "parameter_sets": float(np.mean([s["parameter_sets"] for s in st])),
+                "pixels": float(np.mean([s["pixels_generated"] for s in st]))})
     err = [-r["psnr_db"] for r in rows]
     for key, col in (("hw_ops_per_frame", "pareto_hw"), ("wall_s_per_frame", "pareto_wall")):
         for r, f in zip(rows, pareto([r[key] for r in rows], err)):

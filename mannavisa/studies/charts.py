@@ -385,7 +385,8 @@ def plot_sweep(path, keys: list[str], rows: list[dict], base: dict, config=None)
 METHOD_STYLE = {"reflectance-map": ("tab:blue", "o"), "gouraud": ("tab:gray", "s"),
                 "dirty-phong": ("tab:orange", "D"), "fast-phong": ("tab:green", "^"),
                 "polar-angle": ("tab:purple", "v"), "phong": ("black", "*"),
-                "screen-door": ("tab:red", "X"), "texture": ("tab:brown", "P")}
+                "screen-door": ("tab:red", "X"), "texture": ("tab:brown", "P"),
+                "bump": ("tab:olive", "h")}
 
 
 def chart_pareto(rows: list[dict], path: Path, viewers=("local", "infinite")):
@@ -421,7 +422,7 @@ def chart_pareto(rows: list[dict], path: Path, viewers=("local", "infinite")):
                 if r["method"] == "screen-door":
                     ax.annotate(r["knob"].split(" ")[0] + " vs blended", (r[key], yv(r)), fontsize=6,
                                 xytext=(3, -8), textcoords="offset points")
-                if r["method"] in ("reflectance-map", "dirty-phong", "texture"):
+                if r["method"] in ("reflectance-map", "dirty-phong", "texture", "bump"):
                     ax.annotate(lab, (r[key], yv(r)), fontsize=6, xytext=(3, 3), textcoords="offset points")
             front = sorted((r[key], r["psnr_db"] if math.isfinite(r["psnr_db"]) else top)
                            for r in sel if r.get(col))
