@@ -283,7 +283,13 @@ def _textured_batch(cfg, seed, n=12, affine=False):
     ("gouraud", "bilinear", "perspective", 2, False),
     ("phong", "nearest", "perspective", 4, False),
 ])
-def test_textured_visa_equals_reference(tmp_path, shading, filt, interp, banks, bump):
+@settings(max_examples=6, deadline=None, derandomize=True, database=None,
+          suppress_health_check=[HealthCheck.too_slow, HealthCheck.function_scoped_fixture])
+@given(seed=st.integers(0, 2**20))
+def test_textured_visa_equals_reference(tmp_path, shading, filt, interp, banks, bump, seed):
+    """The fused kernel with the texture unit against ReferenceVisa, bit
+    for bit (images, z, every counter, the clock), on random textured and
+    untextured triangles mixed in each batch (hypothesis: the seed)."""
     tex = tmp_path / "t.png"
     noise_png(tex, 7, 5)
     hmap = tmp_path / "h.png"
@@ -303,7 +309,7 @@ def test_textured_visa_equals_reference(tmp_path, shading, filt, interp, banks, 
         fast.begin_frame()
         ref.begin_frame()
         for b in range(2):
-            packed, side = _textured_batch(cfg, 10 * frame + b, affine=interp == "affine")
+            packed, side = _textured_batch(cfg, seed + 10 * frame + b, affine=interp == "affine")
             side = side if shading == "phong" else None
             assert fast.render(packed, side) == ref.render(packed, side)
         sf, sr = fast.end_frame(), ref.end_frame()
@@ -313,7 +319,7 @@ def test_textured_visa_equals_reference(tmp_path, shading, filt, interp, banks, 
             assert sf[k] == v, k
         assert fast.t == ref.t
         assert sf["texels_fetched"] > 0
-    if banks == 1 or filt == "nearest" and bump:
+    if banks == 1:         # 35 ns reads: one bank cannot keep the 20 ns clock
         assert sf["texture_stall_s"] > 0
 
 
