@@ -19,7 +19,10 @@ DOCS = Path(__file__).resolve().parents[1] / "docs"
 #: keys of the model's sections that are choices of the user, not constants
 CHOICES = {"visa.shading", "visa.local_viewer", "visa.rm_lazy", "visa.dirty_phong_pixels",
            "system.output", "system.channels", "system.manna_nodes", "system.topology",
-           "system.grow_clusters", "system.rm_every_frame", "system.setup", "system.decomposition"}
+           "system.grow_clusters", "system.rm_every_frame", "system.setup", "system.decomposition",
+           # the texture unit (sec. 7's what-if, never built): its design parameters are the
+           # user's choice, no figure of the paper or of a built machine stands behind them
+           "visa.texture_interp", "visa.texture_banks", "visa.t_texel", "visa.texture_memory_kb"}
 
 
 def test_every_model_key_has_a_provenance():

@@ -449,7 +449,7 @@ def test_cli_study_accuracy(tmp_path, monkeypatch):
     assert {r["viewer"] for r in rows} == {"local", "infinite"}
     methods = {r["method"] for r in rows}
     assert methods == {"phong", "reflectance-map", "dirty-phong", "fast-phong", "polar-angle", "gouraud",
-                       "screen-door"}
+                       "screen-door", "texture", "bump"}
     knobs = {r["knob"] for r in rows if r["method"] == "reflectance-map"}
     assert {f"rm_size={n} atan_bits=10" for n in (45, 90, 180, 360, 720)} <= knobs
     assert {f"rm_size=180 atan_bits={b}" for b in (6, 8, 12)} <= knobs

@@ -39,18 +39,22 @@ import numpy as np
 from tqdm import tqdm
 
 from manna.camera import look_at
+from manna.channels import channels
 from manna.camerapath import camera_at
 from manna.extend import extend
 from manna.mesh.shapes import make_builtin
 from manna.objects import Scene, SceneObject, build_scene
-from manna.pipeline import shade_values
+from manna.pipeline import geometry, shade_values
 from manna.reflectance import Lighting, reflectance_maps
 from manna.scene import calibration_camera, load_scene_mesh
 from manna.setup import phong_side_data, setup
+from manna.texsetup import vertex_uv
 from manna.transform import Triangles
 from visa import fixedpoint as fx
+from visa.hls import hls_to_rgb, to_u8
 from visa.renderer import VisaRenderer
 from visa.shading import METHODS
+from visa.texture import checker
 
 from ..output import write_csv
 from ..provenance import CSV_COLUMNS, csv_fields
@@ -783,9 +787,6 @@ def reference_uv(cfg: dict, scene: Scene, frame: int = 0):
 def reference_raster(cfg: dict, scene: Scene, frame: int = 0):
     """reference_uv and the eye-space normal (not unit), interpolated the
     same way: (uv (H, W, 2), normal (H, W, 3), covered (H, W))."""
-    from manna.channels import channels
-    from manna.pipeline import geometry
-    from manna.texsetup import vertex_uv
     w, h = int(cfg["display"]["width"]), int(cfg["display"]["height"])
     name = channels(cfg)[0].name
     ch = RunScene(cfg).state(frame).chan(name)       # the frame's camera (a path's included)
@@ -880,7 +881,6 @@ def texture_rows(cfg: dict, frames: int = 1, flip: bool = False) -> list[dict]:
     view0, proj0 = calibration_camera(base)
     scene = build_scene(base, view0, proj0)
     _repeat_uv(scene, TEXTURE_REPEAT)
-    from visa.texture import checker
     tex = checker()
     plain = copy.deepcopy(base)
     plain["scene"]["texture"] = None
@@ -942,8 +942,6 @@ def bump_reference(cfg: dict, scene: Scene, heights: np.ndarray, bump_scale: flo
     height map's central difference (h in [0, 1], / 2) at the pixel's
     texel, the normal (tan a1, tan a2, 1) lit by the exact lighting model,
     HLS -> RGB.  Returns (image uint8, covered)."""
-    from manna.channels import channels
-    from visa.hls import hls_to_rgb, to_u8
     uv, n, cov = reference_raster(cfg, scene, frame)
     hh, ww = heights.shape
     i = np.mod(np.floor(uv[..., 0] * ww).astype(np.int64), ww)
