@@ -442,7 +442,7 @@ def cmd_study_accuracy(args) -> int:
     for r in res.get("figure7", []):
         print(f"  figure 7: {r['angle_deg']:g} deg: highlight displacement {r['displacement_px']:.1f} px, "
               f"{r['psnr_db']:.1f} dB")
-    print(f"-> {out}/results.csv, pareto.png, figure7.png")
+    print(f"-> {out}/results.csv, pareto.png, pareto-texture.png, pareto-bump.png, figure7.png")
     return 0
 
 
