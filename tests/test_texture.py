@@ -99,9 +99,7 @@ def test_obj_texture_coordinates_per_corner(tmp_path):
     # the corners' coordinates are the file's vt of each corner
     np.testing.assert_allclose(m.uv, T[F], atol=1e-9)
     # positions and normals as without texture coordinates: reading vt changes no vertex
-    q = tmp_path / "n.obj"
-    q.write_text("\n".join(l for l in p.read_text().splitlines() if not l.startswith("vt"))
-                 .replace("/", "//", 0) + "\n")
+    q = tmp_path / "n.obj"          # the same file without its vt (faces v//vn)
     lines = []
     for l in p.read_text().splitlines():
         if l.startswith("vt"):
@@ -155,7 +153,7 @@ def unit_case(draw):
     words = np.zeros((cw * ch + bw * bh, 4), np.uint8)
     words[:cw * ch, :3] = rng.integers(0, 256, (cw * ch, 3))
     words[cw * ch:, 3] = rng.integers(0, 256, bw * bh)
-    has_tex = draw(st.booleans()) or True
+    has_tex = draw(st.booleans())          # False: a bump-only texture (no colour image)
     desc = np.zeros((1, texture.DESC_COLS), np.int64)
     desc[0, texture.D_COFF], desc[0, texture.D_CW], desc[0, texture.D_CH] = 0, cw if has_tex else 0, ch
     desc[0, texture.D_BOFF], desc[0, texture.D_BW], desc[0, texture.D_BH] = cw * ch, bw, bh
