@@ -13,7 +13,7 @@ import numpy as np
 from network.errors import WireError
 from network.host import wire
 from network.host.wire import decode_envelope, encode_envelope
-from visa import extension, paramset
+from visa import extension, paramset, texture
 from visa.errors import ParamsetError
 from visa.shading import EXTENDED_MODES, MODE_FAST_PHONG, MODE_PHONG
 
@@ -192,7 +192,9 @@ def payload_of(env, sender: str, rm_size: int, layout: str):
         try:
             base, ext = _split(arr, layout)
             ctrl = _check_records(base, layout)
-            if ext is not None:
+            if texture.is_texture_ext(ext):
+                texture.split(ext)      # the texture records' headers and checksums
+            elif ext is not None:
                 # fast-phong / polar-angle: the extension record rides behind
                 # each parameter set; validate it now (all or nothing)
                 modes = np.unique(paramset.mode_of(ctrl))

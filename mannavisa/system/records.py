@@ -13,7 +13,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from visa import paramset
+from visa import paramset, texture
 
 #: the columns of a link-message table on the wire (protocol "descriptors")
 MESSAGE_COLUMNS = ("node", "seq", "unit", "nbytes", "count", "is_rm", "wire_bytes")
@@ -151,7 +151,9 @@ class PsetStream:
 
     def fields(self) -> dict:
         f = paramset.unpack_fast(self.base, self.layout, check=False)
-        if self.ext is not None:
+        if texture.is_texture_ext(self.ext):
+            f.update(texture.fields_of(self.ext))
+        elif self.ext is not None:
             f["ext"] = self.ext
         return f
 
