@@ -33,8 +33,10 @@ the unmutated copy: it must pass, or the harness proves nothing.
     python benchmarks/mutants.py                 # all: the table into docs/testing.md
     python benchmarks/mutants.py --out m.csv     # ... and a CSV
     python benchmarks/mutants.py --table-from a.csv b.csv   # the table from runs in parts
-    python benchmarks/mutants.py --only 39,40 --tests test_pin_setup.py --per-test-timeout 120
+    python benchmarks/mutants.py --only 39-72 --tests test_pin_setup.py --per-test-timeout 120
                                                  # some test files only, each test time-limited
+    python benchmarks/mutants.py --table-from a.csv --only 0,39-72 --section issue27
+                                                 # a table of some rows, between other markers
 
 The full run takes one to two hours of CPU on the 2-core machine.
 """
@@ -579,15 +581,29 @@ def table_markdown(rows: list[dict], wall: float, tree: str = "") -> str:
     return "\n".join(lines)
 
 
-def write_doc(md: str) -> None:
-    text = DOC.read_text() if DOC.exists() else f"{BEGIN}\n{END}\n"
-    if BEGIN not in text or END not in text:
-        raise SystemExit(f"{DOC} has no {BEGIN} ... {END} markers")
-    a, rest = text.split(BEGIN, 1)
-    _, b = rest.split(END, 1)
+def write_doc(md: str, section: str = "") -> None:
+    """The table into docs/testing.md between the markers (section: the
+    markers <!-- mutants-SECTION:begin --> ... of another table)."""
+    begin, end = (BEGIN, END) if not section else (f"<!-- mutants-{section}:begin -->",
+                                                   f"<!-- mutants-{section}:end -->")
+    text = DOC.read_text() if DOC.exists() else f"{begin}\n{end}\n"
+    if begin not in text or end not in text:
+        raise SystemExit(f"{DOC} has no {begin} ... {end} markers")
+    a, rest = text.split(begin, 1)
+    _, b = rest.split(end, 1)
     tmp = DOC.with_suffix(".md.tmp")
-    tmp.write_text(f"{a}{BEGIN}\n{md}\n{END}{b}")
+    tmp.write_text(f"{a}{begin}\n{md}\n{end}{b}")
     os.replace(tmp, DOC)
+
+
+def _ids(spec: str) -> list[int]:
+    """--only's numbers: 3,17 or ranges 39-72."""
+    out = []
+    for x in spec.split(","):
+        a, _, b = x.strip().partition("-")
+        if a:
+            out += list(range(int(a), int(b) + 1)) if b else [int(a)]
+    return out
 
 
 def main(argv=None) -> int:
@@ -608,6 +624,9 @@ def main(argv=None) -> int:
     ap.add_argument("--table-from", metavar="CSV", nargs="+",
                     help="write the docs/testing.md table from earlier runs' CSVs (a later file's row "
                          "replaces an earlier one's) and exit")
+    ap.add_argument("--section", default="",
+                    help="with --table-from: write the table between <!-- mutants-SECTION:begin/end --> "
+                         "(default: the main table)")
     ap.add_argument("--wall", type=float, default=None,
                     help="with --table-from: the runs' elapsed wall time in s (default: the sum of the rows)")
     args = ap.parse_args(argv)
@@ -630,7 +649,12 @@ def main(argv=None) -> int:
                 for r in csv.DictReader(f):
                     r["id"], r["wall_s"] = int(r["id"]), float(r["wall_s"])
                     rows[r["id"]] = r
+        want = _ids(args.only) if args.only else None     # --only: the table of these rows alone
+        if want is not None:
+            rows = {i: r for i, r in rows.items() if i in want}
         for i, m in enumerate(MUTANTS, 1):            # the list's text, and the ones not run
+            if want is not None and i not in want:
+                continue
             if i in rows:
                 rows[i].update(area=m.area, file=m.file, what=m.what)
                 if rows[i]["verdict"] == "survived" and m.equiv:
@@ -644,7 +668,7 @@ def main(argv=None) -> int:
         wall = args.wall if args.wall is not None else sum(r["wall_s"] for r in rows)
         md = table_markdown(rows, wall, tree=os.environ.get("MUTANTS_TREE", ""))
         print(md)
-        write_doc(md)
+        write_doc(md, args.section)
         return 0
     if args.list:
         for i, m in enumerate(MUTANTS, 1):
@@ -654,7 +678,7 @@ def main(argv=None) -> int:
     if probs or args.check:
         print("\n".join(probs) if probs else f"{len(MUTANTS)} mutants, every snippet occurs once")
         return 1 if probs else 0
-    ids = ([int(x) for x in args.only.split(",") if x.strip()] if args.only
+    ids = (_ids(args.only) if args.only
            else ([] if args.no_baseline else [0]) + list(range(1, len(MUTANTS) + 1)))
     base = Path(args.keep) if args.keep else Path(tempfile.mkdtemp(prefix="mutants-"))
     base.mkdir(parents=True, exist_ok=True)
