@@ -111,13 +111,8 @@ def recompute(o, f):
     # send time of each (node, seq): the MANNA slices, each with the messages sent at its end
     ready, sent = {}, defaultdict(lambda: [0, 0])
     manna_end = 0
-    for e in o.slices("MANNA nodes"):
-        if not inside(e):
-            continue
-        k = int(e["track"][5:])
-        if e["name"] == f"frame {f}":
-            manna_end = max(manna_end, e["t1"] - t0)
-            continue
+    for e in o.slices("MANNA nodes", name=f"frame {f}"):
+        manna_end = max(manna_end, e["t1"] - t0)
     for k in sorted({int(e["track"][5:]) for e in o.slices("MANNA nodes")}):
         seq = 0
         for e in sorted((e for e in o.slices("MANNA nodes", f"manna{k}") if inside(e)
