@@ -2,6 +2,9 @@
 rendered through the MANNA geometry process, window-space triangles."""
 from __future__ import annotations
 
+import faulthandler
+import os
+
 import numpy as np
 import pytest
 
@@ -11,6 +14,39 @@ from manna.pipeline import node_frame
 from manna.reflectance import Lighting, reflectance_maps
 from manna.scene import model_at
 from mannavisa.config import load_config
+
+
+# ------------------------------------------------------------------ time limits
+#: after a test's time limit (pyproject: timeout, method signal) SIGALRM
+#: fails the test and the suite goes on.  A test stuck in compiled code (a
+#: numba kernel that loops, holding the GIL) never runs that handler, nor
+#: any Python thread: this much later faulthandler's own C thread dumps
+#: every thread's stack (the test function's frame names the test) on the
+#: terminal and ends pytest with status 1
+BACKSTOP_S = 30.0
+_TERMINAL: list = []
+
+
+def _terminal(config):
+    """The stderr pytest had before it captured fd 2 (there the dump is
+    seen; in the capture file it would be lost with the process)."""
+    if not _TERMINAL:
+        capman = config.pluginmanager.getplugin("capturemanager")
+        err = getattr(getattr(capman, "_global_capturing", None), "err", None)
+        _TERMINAL.append(os.fdopen(os.dup(getattr(err, "targetfd_save", 2)), "w"))
+    return _TERMINAL[0]
+
+
+@pytest.hookimpl(hookwrapper=True)
+def pytest_timeout_set_timer(item, settings):
+    yield
+    faulthandler.dump_traceback_later(settings.timeout + BACKSTOP_S, exit=True, file=_terminal(item.config))
+
+
+@pytest.hookimpl(hookwrapper=True)
+def pytest_timeout_cancel_timer(item):
+    faulthandler.cancel_dump_traceback_later()
+    yield
 
 
 def small_cfg(*sets: str, width: int = 96, height: int = 80) -> dict:

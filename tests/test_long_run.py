@@ -267,6 +267,31 @@ def test_no_objects_pile_up_frame_after_frame(tmp_path):
     assert not grown, f"live objects grew from frame {f0} to {f1}: {grown} (at frame {f1}: {b})"
 
 
+def test_a_slow_png_writer_holds_frames_back_not_futures(tmp_path, monkeypatch):
+    """The cause of the intermittent {'Future': 10} above: on a loaded
+    machine the PNG writer falls behind the frames and every image waiting
+    for it is a live Future (and a frame buffer copy).  A writer made slow
+    on purpose must hold the frames back: the images queued stay bounded
+    (run.MAX_PENDING_WRITES) whatever the frame count, and every image is
+    still written."""
+    import mannavisa.system.run as runmod
+    def write_png_slowly(path, img):
+        time.sleep(0.02)         # a writer 20 ms behind per image
+        return write_png(path, img)
+
+    write_png = runmod.write_png
+    monkeypatch.setattr(runmod, "write_png", write_png_slowly)
+    cfg = config(torus_obj(tmp_path / "torus.obj"), "visa.rm_size=90", width=32, height=24)
+    out = tmp_path / "out"
+    out.mkdir()
+    tp = _sampling_transport(10, objects=True)
+    runmod.run(cfg, tp, frames=31, out_dir=out)
+    counts = [o["Future"] for _, o in tp.objects]
+    assert len(counts) == 4 and max(counts) <= runmod.MAX_PENDING_WRITES + 1, \
+        f"live Futures at frames 0, 10, 20, 30: {counts} (bound {runmod.MAX_PENDING_WRITES})"
+    assert len(list(out.glob("frame*.png"))) == 31 * 3
+
+
 def test_state_carried_over_reproduces_a_fresh_run(tmp_path):
     """40 frames with FC wrapping every 4 frames: frames 3, 4, 5 (around a
     wrap), 13 and 39 equal fresh runs and posed fresh runs."""

@@ -232,6 +232,10 @@ def _check_depth(r, d, npix, shade):
 
 
 IDLE_SLEEP_S = 0.0002       # polling interval of a rank waiting for the others
+#: images queued for the PNG writer at most (two stereo frames): a writer
+#: slower than the frames (a loaded machine) holds the frames back rather
+#: than queue images and their Futures without bound
+MAX_PENDING_WRITES = 6
 
 #: id(mesh) -> (the mesh, {(nodes, node): node_share}): the runs of a study
 #: that share one mesh object (Run(mesh=...)) split it once; the entry goes
@@ -518,6 +522,11 @@ class Run:
             elif fut.exception() is not None:
                 self._pending = still
                 raise fut.exception()
+        while len(still) >= MAX_PENDING_WRITES:
+            if still[0].exception() is not None:     # waits for the oldest write
+                self._pending = still
+                raise still[0].exception()
+            still.pop(0)
         self._pending = still
         self._pending.append(self._writer.submit(write_png, path, img))
 
