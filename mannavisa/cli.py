@@ -178,12 +178,28 @@ def _files(out) -> list[str]:
     return sorted(p.name for p in Path(out).iterdir() if p.is_file() and p.suffix in (".png", ".json", ".toml"))
 
 
-def _write_outputs(out, stats: dict, cfg: dict) -> None:
+def _write_outputs(out, stats: dict, cfg: dict, frames_end: float | None = None) -> None:
     """stats.json and config.toml, then the summary and the output path
-    (stdout), then one warning line per frame that drew (next to) nothing."""
+    (stdout), then one warning line per frame that drew (next to) nothing.
+    The summary's wall time is what the user waited, from the command's
+    start, in parts that add up to it; a compile, on its own line too
+    (frames_end: perf_counter at the end of the frames; writing follows)."""
     write_json(Path(out) / "stats.json", stats)
     write_text(Path(out) / "config.toml", dump_config(cfg))
-    print(summary(stats, out, _files(out)), flush=True)
+    progress.compile_finished()
+    compiled = progress.launched_compile_s() + progress.compile_seconds()
+    writing = time.perf_counter() - frames_end if frames_end is not None else 0.0
+    key, value = progress.wall_row(stats["wall_time_s"], writing, sum(stats["virtual_time_s"]), compiled)
+    lines = summary(stats, out, _files(out)).split("\n")
+    for i, line in enumerate(lines):
+        if line.lstrip().startswith(key + " "):
+            col = len(line) - len(line.lstrip()[len(key):].lstrip())
+            lines[i] = line[:col] + value
+            if compiled > 0:
+                lines.insert(i + 1, f"  {'compile':<{col - 4}}  {compiled:.3f} s  numba, first run only "
+                                    "(not in frames or wall/virtual)")
+            break
+    print("\n".join(lines), flush=True)
     _say("warning", stats["warnings"])
 
 
@@ -199,9 +215,10 @@ def cmd_render(args) -> int:
     out = prepare_out(args.out, args.force)
     _say("note", notes)
     trace = _trace_of(args)
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), progress.compile_seconds()
     drv, _, per_frame = render(cfg, args.frames, out, progress=sys.stderr.isatty(), trace=trace)
-    wall = time.perf_counter() - t0
+    wall = time.perf_counter() - t0 - (progress.compile_seconds() - c0)     # the compile apart
+    frames_end = time.perf_counter()
     if args.animate:             # after the frames' wall time
         write_animations(cfg, out, args.frames, drv.scene.names, len(drv.scene.names) == 1)
     ext = max((st.get("ext_record_bytes", 0) for fr in per_frame for st in fr.values()), default=0)
@@ -211,7 +228,7 @@ def cmd_render(args) -> int:
                      frame_warnings(drv.scene, base["per_frame"]), wall, 1)
     if trace is not None:
         trace.write(Path(out) / "trace.json")
-    _write_outputs(out, stats, cfg)
+    _write_outputs(out, stats, cfg, frames_end)
     return 0
 
 
@@ -250,7 +267,7 @@ def _resumed(args):
 
 
 def _run_and_write(cfg, args, tp, notes=(), resume=None) -> int:
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), progress.compile_seconds()
     trace = _trace_of(args) if tp.rank == 0 else None
     bar = None
     if progress.wanted(args.frames):
@@ -260,14 +277,15 @@ def _run_and_write(cfg, args, tp, notes=(), resume=None) -> int:
     stats, r = run(cfg, tp, frames=args.frames, out_dir=args.out, progress=bar, trace=trace,
                    checkpoints=ck)
     if tp.rank == 0:
-        wall = time.perf_counter() - t0
+        frames_end = time.perf_counter()
+        wall = frames_end - t0 - (progress.compile_seconds() - c0)      # the compile apart
         if args.animate:         # after the frames' wall time
             write_animations(cfg, args.out, args.frames, r.names, False)
         stats = complete(stats, RUN, cfg, r.mesh, r.unames, args.config, args.overrides, notes,
                          frame_warnings(r.scene, stats["per_frame"]), wall, tp.size)
         if trace is not None:
             trace.write(Path(args.out) / "trace.json")
-        _write_outputs(args.out, stats, cfg)
+        _write_outputs(args.out, stats, cfg, frames_end)
     return 0
 
 
@@ -318,9 +336,10 @@ def cmd_run(args) -> int:
     if args.trace_frames is not None:
         wargs += ["--trace-frames", args.trace_frames]
     rc = 1
+    compiled = progress.precompile(cfg)          # once, here, before any rank starts
     bar = progress.FrameProgress(args.frames) if progress.wanted(args.frames) else None
     try:
-        rc = launch(wargs, np_, timeout=args.timeout, progress=bar)
+        rc = launch(wargs, np_, timeout=args.timeout, progress=bar, compiled_s=compiled)
     finally:
         if bar is not None:
             bar.close()

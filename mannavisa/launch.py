@@ -27,7 +27,7 @@ from tqdm import tqdm
 
 from .errors import UserError
 from .output import abandon_writes
-from .progress import NOTICE, TERMINAL_ENV, terminal
+from .progress import COMPILED_ENV, NOTICE, START_ENV, TERMINAL_ENV, notice_said, process_start, terminal
 from .rundir import CHECKPOINTS
 
 MPI_ENV = ("PMI_RANK", "PMI_SIZE", "PMIX_RANK", "OMPI_COMM_WORLD_SIZE", "SLURM_PROCID", "MPI_LOCALRANKID")
@@ -65,12 +65,18 @@ def _alive(pid: int) -> bool:
         return False
 
 
-def launch(worker_args: list[str], np_: int, timeout: float | None = None, progress=None) -> int:
+def launch(worker_args: list[str], np_: int, timeout: float | None = None, progress=None,
+           compiled_s: float = 0.0) -> int:
     """progress: called as progress(frames done, virtual s, wall s) when
-    rank 0 reports a frame done (it reports when TERMINAL_ENV is set)."""
+    rank 0 reports a frame done (it reports when TERMINAL_ENV is set);
+    compiled_s: the seconds this process spent compiling the kernels before
+    (rank 0's summary shows them on their own line)."""
     status = tempfile.mkdtemp(prefix="mannavisa-")
     env = dict(os.environ)
     env[STATUS_ENV] = status
+    # rank 0's summary: the wall time from this command's start
+    env[START_ENV] = repr(process_start())
+    env[COMPILED_ENV] = repr(float(compiled_s))
     env.pop(TERMINAL_ENV, None)
     if terminal():
         env[TERMINAL_ENV] = "1"
@@ -108,6 +114,8 @@ def launch(worker_args: list[str], np_: int, timeout: float | None = None, progr
     signals = {}
     lines = []
     said = set()                 # lines every rank may print, shown once
+    if notice_said():            # this process compiled first and said so
+        said.add(NOTICE)
 
     def pump(stream, sink):
         for line in stream:

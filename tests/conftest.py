@@ -37,6 +37,21 @@ def _terminal(config):
     return _TERMINAL[0]
 
 
+#: the time limit of a test marked slow (and not given its own)
+SLOW_TIMEOUT_S = 1800
+
+
+def pytest_collection_modifyitems(config, items):
+    for item in items:
+        if item.get_closest_marker("slow") and not item.get_closest_marker("timeout"):
+            item.add_marker(pytest.mark.timeout(SLOW_TIMEOUT_S))
+
+
+def pytest_unconfigure(config):
+    while _TERMINAL:
+        _TERMINAL.pop().close()
+
+
 @pytest.hookimpl(hookwrapper=True)
 def pytest_timeout_set_timer(item, settings):
     yield

@@ -29,7 +29,11 @@ EXAMPLES = U.ROOT / "docs" / "examples"
 FILES = sorted(EXAMPLES.glob("*.tesh"))
 TIMEOUT_S = 600
 
-_WALL = re.compile(r"(wall time +)\d+\.\d+ s  \(wall/virtual \d+\.\d+\)")
+# the wall-time row (what the user waited, in parts) and the compile row
+# (a first run in a checkout only) vary from run to run
+_WALL = re.compile(r"(wall time +)\d+\.\d+ s  = start-up \d+\.\d+ s( \+ compile \d+\.\d+ s)? "
+                   r"\+ frames \d+\.\d+ s( \(wall/virtual \d+\.\d+\))? \+ writing \d+\.\d+ s")
+_COMPILE = re.compile(r"^ +compile +\d+\.\d+ s  numba, first run only .*\n", re.M)
 _PID = re.compile(r"\(pid \d+\)")
 
 
@@ -64,6 +68,7 @@ def parse(path: Path) -> tuple[list[Step], list[str]]:
 
 def normalise(text: str, out: Path) -> list[str]:
     text = text.replace(str(out), "${OUT}")
+    text = _COMPILE.sub("", text)
     text = _WALL.sub(r"\1<wall>", text)
     text = _PID.sub("(pid <pid>)", text)
     return [ln.rstrip() for ln in text.splitlines()]

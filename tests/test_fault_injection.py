@@ -469,6 +469,19 @@ import os, signal, time
 from mannavisa import launch
 rank = int(os.environ["PMI_RANK"])
 launch.record_pid(rank)
+
+def status(name):
+    return os.path.join(os.environ[launch.STATUS_ENV], name)
+
+def after(*names, limit=60.0):
+    # the ranks' order by events, not by sleeps a loaded machine reorders:
+    # wait until each of the launcher's status files exists
+    t_end = time.monotonic() + limit
+    while not all(os.path.exists(status(n)) for n in names) and time.monotonic() < t_end:
+        time.sleep(0.01)
+
+def everyone_started(n=3):
+    after(*[f"rank{r}.pid" for r in range(n)])
 """
 
 
@@ -494,7 +507,7 @@ def test_scripted_launcher_names_a_killed_rank(tmp_path, monkeypatch, capsys):
     """Control for the two below: rank 2 SIGKILLed mid-job -> named."""
     rc, err = _launch_scripted(tmp_path, monkeypatch, capsys, """
 if rank == 2:
-    time.sleep(0.3)
+    everyone_started()          # mid-job: every rank is up
     os.kill(os.getpid(), signal.SIGKILL)
 time.sleep(30)
 """)
@@ -506,10 +519,10 @@ def test_survivor_mpi_error_does_not_hide_the_lost_rank(tmp_path, monkeypatch, c
     monkeypatch.setenv("FAKE_KILL_DELAY", "1.0")
     rc, err = _launch_scripted(tmp_path, monkeypatch, capsys, """
 if rank == 2:
-    time.sleep(0.3)
+    everyone_started()
     os.kill(os.getpid(), signal.SIGKILL)
 if rank == 0:
-    time.sleep(0.6)       # its peer is gone: the next collective fails
+    after("rank2.exit")   # its peer is gone (its shell said so): the next collective fails
     launch.record_error(0, "rank 0: Exception: See the MPI_ERROR field in MPI_Status for the error code")
     raise SystemExit(1)
 time.sleep(30)
@@ -521,11 +534,11 @@ time.sleep(30)
 def test_rank_killed_after_done_is_the_one_named(tmp_path, monkeypatch, capsys):
     rc, err = _launch_scripted(tmp_path, monkeypatch, capsys, """
 if rank == 2:
-    time.sleep(0.1)
+    everyone_started()
     launch.record_done(2)
     raise SystemExit(0)
 if rank == 1:
-    time.sleep(0.5)
+    after("rank2.done", "rank2.exit")     # after rank 2 ended well
     launch.record_done(1)
     os.kill(os.getpid(), signal.SIGKILL)
 time.sleep(30)            # rank 0: still writing its outputs
@@ -543,7 +556,9 @@ time.sleep(30)            # rank 0: still writing its outputs
 @pytest.mark.parametrize("sig", ["SIGTERM", pytest.param("SIGKILL", marks=pytest.mark.slow)])
 def test_killing_the_launcher_ends_the_job(tmp_path, sig):
     out = tmp_path / "out"
-    args = U.cli("run", U.config("stereo"), "--out", str(out), "--np", str(NP), "--frames", "400",
+    # frames far beyond the instant of the kill: a process that outlived
+    # the launcher would still be rendering at the end of the wait below
+    args = U.cli("run", U.config("stereo"), "--out", str(out), "--np", str(NP), "--frames", "4000",
                  *U.sets(*OVERRIDES))
     proc = subprocess.Popen(args, env=U.loopback_env(), stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
                             stdin=subprocess.DEVNULL, start_new_session=True)
@@ -556,7 +571,11 @@ def test_killing_the_launcher_ends_the_job(tmp_path, sig):
         assert w.t_workers is not None, "workers never appeared"
         os.kill(proc.pid, getattr(signal, sig))
         proc.wait(timeout=30)
-        time.sleep(3.0)
+        # the job's processes end (formerly 3 s of sleep, then a look: a
+        # loaded machine failed it); generous, an orphan renders on
+        t_end = time.monotonic() + 20.0
+        while any(_alive(p) for p in list(w.seen)) and time.monotonic() < t_end:
+            time.sleep(0.05)
         left = [(p, c[:70]) for p, c in w.seen.items() if _alive(p)]
         assert not left, f"{len(left)} processes of the job still running: {left}"
     finally:

@@ -435,12 +435,28 @@ def test_ply_binary_errors(tmp_path):
 
 
 def test_ply_huge_count_fails_fast(tmp_path):
-    t = time.perf_counter()
-    check_error(binary_ply(tmp_path, VERTS3, nverts=10**9), "truncated", "element vertex")
-    check_error(binary_ply(tmp_path, VERTS3, nverts=10**15), "too many vertices")
-    check_error(binary_ply(tmp_path, VERTS3 + struct.pack("<B3i", 3, 0, 1, 2), nfaces=10**12),
-                "truncated", "element face")
-    assert time.perf_counter() - t < 1.0
+    """A count the file cannot hold fails before anything of its size is
+    allocated or looped over: CPU time (not wall: the machine may be
+    loaded) and the peak of what Python and numpy allocate (numpy reports
+    its buffers to tracemalloc; an array of 10**9 vertices is 12 GB)."""
+    import tracemalloc
+    for d in ("v9", "v15", "f12"):
+        (tmp_path / d).mkdir()
+    paths = [binary_ply(tmp_path / "v9", VERTS3, nverts=10**9),
+             binary_ply(tmp_path / "v15", VERTS3, nverts=10**15),
+             binary_ply(tmp_path / "f12", VERTS3 + struct.pack("<B3i", 3, 0, 1, 2), nfaces=10**12)]
+    tracemalloc.start()
+    try:
+        t = time.process_time()
+        check_error(paths[0], "truncated", "element vertex")
+        check_error(paths[1], "too many vertices")
+        check_error(paths[2], "truncated", "element face")
+        cpu = time.process_time() - t
+        peak = tracemalloc.get_traced_memory()[1]
+    finally:
+        tracemalloc.stop()
+    assert cpu < 1.0, f"{cpu:.2f} s of CPU"
+    assert peak < 16 << 20, f"{peak / 2**20:.0f} MiB allocated at the peak"
 
 
 def test_ply_binary_mixed_polygons_slow_path(tmp_path):

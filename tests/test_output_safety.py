@@ -301,7 +301,17 @@ if os.environ.get("PMI_RANK", "0") == "0" and os.environ.get("HX_SLOW_FSYNC"):
 """
 
 
-def _interrupt_mid_write(tmp_path, sig, extra, frames=6):
+#: frames of the interrupted run: far more than it reaches, so a process
+#: that outlived its launcher would still be rendering long after
+#: ORPHAN_WAIT_S (a run that ended by itself would hide it)
+INTERRUPTED_FRAMES = 2000
+#: how long the job's processes get to end after the launcher returned
+#: (or was killed): generous, so a loaded machine passes; what it guards
+#: against runs on for the whole INTERRUPTED_FRAMES
+ORPHAN_WAIT_S = 20.0
+
+
+def _interrupt_mid_write(tmp_path, sig, extra, frames=INTERRUPTED_FRAMES):
     site = tmp_path / "site"
     site.mkdir(exist_ok=True)
     (site / "sitecustomize.py").write_text(_SLOW_FSYNC)
@@ -323,8 +333,10 @@ def _interrupt_mid_write(tmp_path, sig, extra, frames=6):
     except subprocess.TimeoutExpired:
         os.killpg(proc.pid, signal.SIGKILL)
         proc.communicate()
-    time.sleep(2.5)        # anything still running finishes its slow write meanwhile
-    left = U.worker_processes(marker=str(out))
+    # every process of the job ends (formerly: 2.5 s of sleep, then a look,
+    # which a loaded machine failed); then the files are judged, no write
+    # being in progress any more
+    left = U.wait_no_workers(timeout=ORPHAN_WAIT_S, marker=str(out))
     for pid, _ in left:
         os.kill(pid, signal.SIGKILL)
     return proc.returncode, _all_parse(out), left

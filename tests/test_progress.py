@@ -85,7 +85,16 @@ def test_compile_notice_once_on_a_terminal(tty, monkeypatch):
         _fresh_kernel()(2.5)
     finally:
         event.unregister("numba:compile", n)
-    assert stream.getvalue() == (progress.NOTICE + "\n" if tty else "")
+    n.finish()
+    text = stream.getvalue()
+    if tty:
+        # the notice once, the seconds counted on in place after it
+        # (backspaces), the total at the end
+        assert text.count(progress.NOTICE) == 1, text
+        m = re.fullmatch(re.escape(progress.NOTICE) + r": [\x08 0-9.s]*?(\d+\.\d) s *\x08*\n", text)
+        assert m and n.seconds() > 0 and abs(float(m.group(1)) - n.seconds()) < 0.06, text
+    else:
+        assert text == ""
 
 
 def test_no_compile_notice_from_a_cached_run(tmp_path):

@@ -2,7 +2,9 @@
 
 Fault injection (mannavisa/system/run.py): MANNAVISA_FAULT=raise@RANK@FRAME makes
 that rank raise at the start of that frame, kill@RANK@FRAME makes it
-SIGKILL itself.  For every case: the job ends within 10 s, exits non-zero,
+SIGKILL itself.  For every case: the job ends within 10 s of the fault (the
+rank writes the moment to MANNAVISA_FAULT_STAMP: start-up, which a loaded
+machine stretches, is not counted), exits non-zero,
 stderr is exactly one line naming the rank and the cause (no traceback, no
 MPI noise), no worker process survives, and --out holds no half-written
 file (every PNG decodes, no *.tmp, frames are complete sets).
@@ -25,7 +27,7 @@ NP = 3
 OVERRIDES = (*U.SMALL, "system.manna_nodes=8")
 FRAMES = 2
 CHANNEL_FILES = ("anaglyph", "left", "right")
-LIMIT_S = 10.0
+LIMIT_S = 10.0              # from the fault to the end of the job
 
 FAULTS = [
     ("raise@1@0", r"^mannavisa: error: rank 1: RuntimeError: injected fault at frame 0$"),
@@ -59,14 +61,16 @@ def _check_outputs(out):
 @pytest.mark.parametrize("fault,line", FAULTS, ids=[f for f, _ in FAULTS])
 def test_failing_rank_ends_job(tmp_path, fault, line):
     out = tmp_path / "out"
-    t0 = time.monotonic()
-    res = U.run_job("stereo", out, *OVERRIDES, np_=NP, frames=FRAMES, timeout=60,
-                    env=U.loopback_env(MANNAVISA_FAULT=fault))
-    wall = time.monotonic() - t0
-    print(f"{fault}: exit {res.returncode} after {wall:.2f} s; stderr {res.stderr!r}")
+    stamp = tmp_path / "fault-time"
+    res = U.run_job("stereo", out, *OVERRIDES, np_=NP, frames=FRAMES, timeout=120,
+                    env=U.loopback_env(MANNAVISA_FAULT=fault, MANNAVISA_FAULT_STAMP=stamp))
+    ended = time.time()
+    assert stamp.exists(), f"the fault never struck: {res}"
+    wall = ended - float(stamp.read_text())
+    print(f"{fault}: exit {res.returncode} {wall:.2f} s after the fault; stderr {res.stderr!r}")
     left = U.wait_no_workers(timeout=1.0, marker=str(out))
     assert not left, f"processes left behind: {left}"
-    assert wall < LIMIT_S, f"job took {wall:.1f} s to end (limit {LIMIT_S} s)"
+    assert wall < LIMIT_S, f"job took {wall:.1f} s after the fault to end (limit {LIMIT_S} s)"
     assert res.returncode != 0
     assert "Traceback" not in res.stderr
     lines = [ln for ln in res.stderr.splitlines() if ln.strip()]
@@ -133,14 +137,14 @@ def test_bad_config_exit_2(tmp_path, how, case, make, key):
     cfg, overrides = make(tmp_path)
     out = tmp_path / "out"
     kw = {"embedded": True} if how == "embedded" else {"np_": 2}
-    t0 = time.monotonic()
     res = U.run_job(cfg, out, *overrides, timeout=60, **kw)
-    wall = time.monotonic() - t0
     assert res.returncode == 2, res
     assert "Traceback" not in res.stderr and "Traceback" not in res.stdout
     lines = [ln for ln in res.stderr.splitlines() if ln.strip()]
     assert len(lines) == 1, res
     assert lines[0].startswith("mannavisa: error: ") and key in lines[0], lines[0]
+    # found before any process started (not by a rank, which names itself;
+    # formerly a wall-clock bound, which a loaded machine broke)
+    assert not re.match(r"mannavisa: error: rank \d+", lines[0]), lines[0]
     assert not out.exists(), "--out created although the config was rejected"
     assert not U.worker_processes(marker=str(out))
-    assert wall < LIMIT_S

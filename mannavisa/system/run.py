@@ -55,6 +55,10 @@ def _fault_hook(rank: int, frame: int):
         return
     how, r, f = spec.split("@")
     if int(r) == rank and int(f) == frame:
+        stamp = os.environ.get("MANNAVISA_FAULT_STAMP")
+        if stamp:               # when it struck: tests time the job's end from here
+            with open(stamp, "w") as fh:
+                fh.write(repr(time.time()))
         if how == "kill":
             os.kill(os.getpid(), signal.SIGKILL)
         raise RuntimeError(f"injected fault at frame {frame}")
