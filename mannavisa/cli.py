@@ -14,7 +14,7 @@ from visa import paramset
 from . import progress
 from .config import dump_config, keys_markdown, keys_table, load_config
 from .errors import INPUT_ERRORS, ConfigError, UserError, describe_error, user_message
-from .launch import (STATUS_ENV, clean_partial, launch, record_done, record_error, record_pid,
+from .launch import (STATUS_ENV, clean_partial, launch, precompile, record_done, record_error, record_pid,
                      report_progress, set_orphan_cleanup, under_mpi)
 from .output import write_json, write_text
 from .provenance import version_line
@@ -336,7 +336,7 @@ def cmd_run(args) -> int:
     if args.trace_frames is not None:
         wargs += ["--trace-frames", args.trace_frames]
     rc = 1
-    compiled = progress.precompile(cfg)          # once, here, before any rank starts
+    compiled = precompile(cfg)                   # once, here, before any rank starts
     bar = progress.FrameProgress(args.frames) if progress.wanted(args.frames) else None
     try:
         rc = launch(wargs, np_, timeout=args.timeout, progress=bar, compiled_s=compiled)

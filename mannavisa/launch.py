@@ -27,8 +27,12 @@ from tqdm import tqdm
 
 from .errors import UserError
 from .output import abandon_writes
-from .progress import COMPILED_ENV, NOTICE, START_ENV, TERMINAL_ENV, notice_said, process_start, terminal
+from network.host.transport import InprocTransport
+
+from .progress import (COMPILED_ENV, NOTICE, START_ENV, TERMINAL_ENV, compile_finished, compile_lock,
+                       compile_seconds, kernels_stamp, notice_said, process_start, terminal)
 from .rundir import CHECKPOINTS
+from .system.run import run
 
 MPI_ENV = ("PMI_RANK", "PMI_SIZE", "PMIX_RANK", "OMPI_COMM_WORLD_SIZE", "SLURM_PROCID", "MPI_LOCALRANKID")
 STATUS_ENV = "MANNAVISA_STATUS_DIR"
@@ -63,6 +67,28 @@ def _alive(pid: int) -> bool:
         return state not in ("Z", "X")
     except (OSError, IndexError):
         return False
+
+
+def precompile(cfg: dict) -> float:
+    """Before a distributed run's ranks start: compile, in this process,
+    every kernel the run's first frame calls (the config's own first
+    frame, rendered in-process and thrown away), so that the ranks only
+    load them from the cache.  Skipped (0 s) when this machine already did
+    so for these sources and this kind of config (progress.kernels_stamp); returns
+    the seconds spent.  Whatever the ranks still miss they compile under
+    compile_lock, once."""
+    stamp = kernels_stamp(cfg)
+    if stamp.exists():
+        return 0.0
+    before = compile_seconds()
+    with compile_lock():
+        if not stamp.exists():          # another launcher did it meanwhile
+            run(cfg, InprocTransport(), frames=1, out_dir=None)
+            stamp.write_text(f"{time.time()!r}\n")
+    compile_finished()
+    # numba's compiles only: loading kernels and the thrown-away frame are
+    # start-up (the summary's remainder)
+    return compile_seconds() - before
 
 
 def launch(worker_args: list[str], np_: int, timeout: float | None = None, progress=None,

@@ -20,7 +20,7 @@ One compile per machine: every process of this package compiles (or loads
 from the cache) a kernel only while it holds an exclusive lock on one file
 per numba cache (compile_lock), so processes started together compile each
 kernel once; the others wait and then load what the first one wrote.  The
-launcher goes further (precompile): before it starts any rank, it runs the
+launcher goes further (launch.precompile): before it starts any rank, it runs the
 config's first frame in its own process, so the ranks only load kernels.
 """
 from __future__ import annotations
@@ -289,34 +289,10 @@ KERNEL_KEYS = (("visa", "shading"), ("visa", "paramset_layout"), ("visa", "rm_la
                ("system", "setup"), ("system", "decomposition"), ("system", "output"))
 
 
-def _stamp_path(cfg: dict) -> Path:
+def kernels_stamp(cfg: dict) -> Path:
     kind = json.dumps([cfg.get(s, {}).get(k) for s, k in KERNEL_KEYS], default=str)
     h = hashlib.sha1(f"{_sources_stamp()}|{kind}".encode()).hexdigest()[:20]
     return Path(tempfile.gettempdir()) / f"mannavisa-kernels-{os.getuid()}-{h}.ok"
-
-
-def precompile(cfg: dict) -> float:
-    """Before a distributed run's ranks start: compile, in this process,
-    every kernel the run's first frame calls (the config's own first
-    frame, rendered in-process and thrown away), so that the ranks only
-    load them from the cache.  Skipped (0 s) when this machine already did
-    so for these sources and this kind of config (a stamp file); returns
-    the seconds spent.  Whatever the ranks still miss they compile under
-    compile_lock, once."""
-    stamp = _stamp_path(cfg)
-    if stamp.exists():
-        return 0.0
-    before = compile_seconds()
-    with compile_lock():
-        if not stamp.exists():          # another launcher did it meanwhile
-            from network.host.transport import InprocTransport
-            from .system.run import run
-            run(cfg, InprocTransport(), frames=1, out_dir=None)
-            stamp.write_text(f"{time.time()!r}\n")
-    compile_finished()
-    # numba's compiles only: loading kernels and the thrown-away frame are
-    # start-up (the summary's remainder)
-    return compile_seconds() - before
 
 
 # ------------------------------------------------------------------ what the user waited

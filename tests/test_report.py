@@ -53,6 +53,7 @@ def test_report_is_self_contained(stereo_report):
     assert (stereo_report / "config.toml").read_text().splitlines()[1] in page
 
 
+@pytest.mark.slow          # headless Chromium's start-up: the default run checks the page's text
 def test_report_opens_in_chromium(stereo_report):
     exe, why = find_chromium()
     if exe is None:

@@ -30,6 +30,11 @@ EXPECTED_FILES = {
 }
 MPI_CASES = [("mono", 1), ("mono", 2), ("mono", 3),
              ("stereo", 1), ("stereo", 2), ("stereo", 3), ("stereo", 4)]
+#: the default run keeps one case per kind of split (mono on 2, the demo's
+#: 3 for stereo, more ranks than roles); the others run with -m slow (CI):
+#: 1..3 ranks of the same stereo body are also held to the in-process run
+#: by test_same_on_every_communicator (COMM_SELF, the 2 + 1 split, WORLD)
+DEFAULT_MPI_CASES = {("mono", 2), ("stereo", 3), ("stereo", 4)}
 
 needs_mpiexec = pytest.mark.skipif(not U.mpiexec().exists(),
                                    reason="no mpiexec next to the Python interpreter")
@@ -98,7 +103,9 @@ def test_embedded_repeat_identical(runs, mode):
 # ---------------------------------------------------------------------- MPI
 @pytest.mark.mpi
 @needs_mpiexec
-@pytest.mark.parametrize("mode,np_", MPI_CASES, ids=[f"{m}-np{n}" for m, n in MPI_CASES])
+@pytest.mark.parametrize("mode,np_", [pytest.param(m, n, id=f"{m}-np{n}",
+                                                  marks=() if (m, n) in DEFAULT_MPI_CASES else pytest.mark.slow)
+                                     for m, n in MPI_CASES])
 def test_mpi_matches_embedded(runs, mode, np_):
     ref = runs.get(mode, "embedded")
     got = runs.get(mode, f"np{np_}")
