@@ -1,8 +1,10 @@
 """Wall time against virtual time of `mannavisa run` (issue "Emulator
 speed", target 2: wall <= virtual).
 
-Runs the README's stereo demo (1 frame) and 10 frames of the Stanford
-bunny in stereo, each --embedded and with --np 2 and 3, `--repeat` times,
+Runs the README's stereo demo (1 frame), 10 frames of it with the sphere
+spinning ("stereo": the steady-state stereo frame, `frame` and
+`fr/virt` below) and 10 frames of the Stanford bunny in stereo (its mesh
+beside the repository), each --embedded and with --np 2 and 3, `--repeat` times,
 and prints per case (medians over the repeats):
 
   process   wall time of the whole command (interpreter start to exit)
@@ -13,7 +15,7 @@ and prints per case (medians over the repeats):
   frame     median wall time per frame after the first (intervals
             between the frames' images appearing: start-up excluded)
 
-    python benchmarks/realtime.py [--repeat 3] [--cases demo,bunny] [--how emb,np2,np3]
+    python benchmarks/realtime.py [--repeat 3] [--cases demo,stereo,bunny] [--how emb,np2,np3]
                                   [--tree OTHER_CHECKOUT --label before]
 
 --tree runs another checkout of the repository (e.g. `git worktree add
@@ -43,6 +45,9 @@ CASES = {
                                       "--set", "stereo.eye_separation=0.01",
                                       "--set", "scene.spin_deg_per_frame=2"]),
 }
+# the steady-state stereo frame (issue 23): the README's demo config, 10
+# frames, the sphere spinning (maps re-sent), no file outside the repo
+CASES["stereo"] = ("configs/stereo.toml", ["--frames", "10", "--set", "scene.spin_deg_per_frame=2"])
 HOWS = {"emb": ["--embedded"], "np2": ["--np", "2"], "np3": ["--np", "3"]}
 
 
@@ -79,7 +84,7 @@ def run_once(case: str, how: str, tree: Path) -> dict:
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--repeat", type=int, default=3)
-    ap.add_argument("--cases", default="demo,bunny")
+    ap.add_argument("--cases", default="demo,stereo,bunny")
     ap.add_argument("--how", default="emb,np2,np3")
     ap.add_argument("--tree", action="append", default=[], help="another checkout to run as well")
     ap.add_argument("--label", action="append", default=[], help="label of each --tree")

@@ -81,10 +81,19 @@ def precompile(cfg: dict) -> float:
     if stamp.exists():
         return 0.0
     before = compile_seconds()
-    with compile_lock():
-        if not stamp.exists():          # another launcher did it meanwhile
-            run(cfg, InprocTransport(), frames=1, out_dir=None)
-            stamp.write_text(f"{time.time()!r}\n")
+    # the frame is only a vehicle for the compiles: no injected fault
+    # (tests) strikes it, and an error in it (a mesh that does not load)
+    # is left to the ranks, which report it as a run's error
+    hidden = {k: os.environ.pop(k) for k in ("MANNAVISA_FAULT", "MANNAVISA_FAULT_STAMP") if k in os.environ}
+    try:
+        with compile_lock():
+            if not stamp.exists():          # another launcher did it meanwhile
+                run(cfg, InprocTransport(), frames=1, out_dir=None)
+                stamp.write_text(f"{time.time()!r}\n")
+    except Exception:                   # noqa: BLE001 - see above
+        pass
+    finally:
+        os.environ.update(hidden)
     compile_finished()
     # numba's compiles only: loading kernels and the thrown-away frame are
     # start-up (the summary's remainder)
