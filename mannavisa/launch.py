@@ -25,10 +25,10 @@ from pathlib import Path
 
 from tqdm import tqdm
 
-from .errors import UserError
-from .output import abandon_writes
 from network.host.transport import InprocTransport
 
+from .errors import UserError
+from .output import abandon_writes
 from .progress import (COMPILED_ENV, NOTICE, START_ENV, TERMINAL_ENV, compile_finished, compile_lock,
                        compile_seconds, kernels_stamp, notice_said, process_start, terminal)
 from .rundir import CHECKPOINTS

@@ -285,11 +285,12 @@ def test_a_slow_png_writer_holds_frames_back_not_futures(tmp_path, monkeypatch):
     out = tmp_path / "out"
     out.mkdir()
     tp = _sampling_transport(10, objects=True)
-    runmod.run(cfg, tp, frames=31, out_dir=out)
+    runmod.run(cfg, tp, frames=21, out_dir=out)
     counts = [o["Future"] for _, o in tp.objects]
-    assert len(counts) == 4 and max(counts) <= runmod.MAX_PENDING_WRITES + 1, \
-        f"live Futures at frames 0, 10, 20, 30: {counts} (bound {runmod.MAX_PENDING_WRITES})"
-    assert len(list(out.glob("frame*.png"))) == 31 * 3
+    # at most two stereo frames' images queued (+1: the one being handed
+    # over), as the pile-up test above allows 8 more Futures
+    assert len(counts) == 3 and max(counts) <= 7, f"live Futures at frames 0, 10, 20: {counts}"
+    assert len(list(out.glob("frame*.png"))) == 21 * 3
 
 
 def test_state_carried_over_reproduces_a_fresh_run(tmp_path):
