@@ -25,10 +25,14 @@ from pathlib import Path
 
 from tqdm import tqdm
 
+from network.host.transport import InprocTransport
+
 from .errors import UserError
 from .output import abandon_writes
-from .progress import NOTICE, TERMINAL_ENV, terminal
+from .progress import (COMPILED_ENV, NOTICE, START_ENV, TERMINAL_ENV, compile_finished, compile_lock,
+                       compile_seconds, kernels_stamp, notice_said, process_start, terminal)
 from .rundir import CHECKPOINTS
+from .system.run import run
 
 MPI_ENV = ("PMI_RANK", "PMI_SIZE", "PMIX_RANK", "OMPI_COMM_WORLD_SIZE", "SLURM_PROCID", "MPI_LOCALRANKID")
 STATUS_ENV = "MANNAVISA_STATUS_DIR"
@@ -65,12 +69,49 @@ def _alive(pid: int) -> bool:
         return False
 
 
-def launch(worker_args: list[str], np_: int, timeout: float | None = None, progress=None) -> int:
+def precompile(cfg: dict) -> float:
+    """Before a distributed run's ranks start: compile, in this process,
+    every kernel the run's first frame calls (the config's own first
+    frame, rendered in-process and thrown away), so that the ranks only
+    load them from the cache.  Skipped (0 s) when this machine already did
+    so for these sources and this kind of config (progress.kernels_stamp); returns
+    the seconds spent.  Whatever the ranks still miss they compile under
+    compile_lock, once."""
+    stamp = kernels_stamp(cfg)
+    if stamp.exists():
+        return 0.0
+    before = compile_seconds()
+    # the frame is only a vehicle for the compiles: no injected fault
+    # (tests) strikes it, and an error in it (a mesh that does not load)
+    # is left to the ranks, which report it as a run's error
+    hidden = {k: os.environ.pop(k) for k in ("MANNAVISA_FAULT", "MANNAVISA_FAULT_STAMP") if k in os.environ}
+    try:
+        with compile_lock():
+            if not stamp.exists():          # another launcher did it meanwhile
+                run(cfg, InprocTransport(), frames=1, out_dir=None)
+                stamp.write_text(f"{time.time()!r}\n")
+    except Exception:                   # noqa: BLE001 - see above
+        pass
+    finally:
+        os.environ.update(hidden)
+    compile_finished()
+    # numba's compiles only: loading kernels and the thrown-away frame are
+    # start-up (the summary's remainder)
+    return compile_seconds() - before
+
+
+def launch(worker_args: list[str], np_: int, timeout: float | None = None, progress=None,
+           compiled_s: float = 0.0) -> int:
     """progress: called as progress(frames done, virtual s, wall s) when
-    rank 0 reports a frame done (it reports when TERMINAL_ENV is set)."""
+    rank 0 reports a frame done (it reports when TERMINAL_ENV is set);
+    compiled_s: the seconds this process spent compiling the kernels before
+    (rank 0's summary shows them on their own line)."""
     status = tempfile.mkdtemp(prefix="mannavisa-")
     env = dict(os.environ)
     env[STATUS_ENV] = status
+    # rank 0's summary: the wall time from this command's start
+    env[START_ENV] = repr(process_start())
+    env[COMPILED_ENV] = repr(float(compiled_s))
     env.pop(TERMINAL_ENV, None)
     if terminal():
         env[TERMINAL_ENV] = "1"
@@ -108,6 +149,8 @@ def launch(worker_args: list[str], np_: int, timeout: float | None = None, progr
     signals = {}
     lines = []
     said = set()                 # lines every rank may print, shown once
+    if notice_said():            # this process compiled first and said so
+        said.add(NOTICE)
 
     def pump(stream, sink):
         for line in stream:

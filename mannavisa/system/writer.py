@@ -11,6 +11,12 @@ import numpy as np
 from ..output import write_png
 
 
+#: images queued for the PNG writer at most (two stereo frames): a writer
+#: slower than the frames (a loaded machine) holds the frames back rather
+#: than queue images and their Futures without bound
+MAX_PENDING_WRITES = 6
+
+
 class ImageWriter:
     def __init__(self):
         self._pool = None           # started on first use
@@ -28,6 +34,11 @@ class ImageWriter:
             elif fut.exception() is not None:
                 self._pending = still
                 raise fut.exception()
+        while len(still) >= MAX_PENDING_WRITES:
+            if still[0].exception() is not None:     # waits for the oldest write
+                self._pending = still
+                raise still[0].exception()
+            still.pop(0)
         self._pending = still
         self._pending.append(self._pool.submit(write_png, path, img))
 
