@@ -17,12 +17,11 @@ from manna.channels import channels
 from manna.mesh.load import load_mesh
 from manna.scene import framed_camera, model_at, scene_points, why_little
 from mannavisa.cli import main
+from meshdata import mesh_file
 from mannavisa.config import load_config
 
-MESHES = Path(__file__).resolve().parents[2] / "shared" / "data" / "meshes"
-SUZANNE = MESHES / "suzanne.obj"
+SUZANNE = mesh_file("suzanne.obj")
 SMALL = ["display.width=96", "display.height=80"]
-needs_suzanne = pytest.mark.skipif(not SUZANNE.exists(), reason="shared test meshes not present")
 
 
 def ndc(points, cfg, frame=0, channel=0):
@@ -73,7 +72,6 @@ def test_configs_that_give_an_eye_keep_their_camera(name):
                                           for k, v in given.items()}
 
 
-@needs_suzanne
 def test_auto_frames_a_mesh_that_the_default_camera_misses():
     """suzanne.obj lies at z = 3.3..5.0, behind the default eye at z = 3."""
     off = load_config(None, [f"scene.mesh={SUZANNE}", "camera.fit=off", *SMALL])
@@ -146,7 +144,6 @@ def test_why_little_names_the_cause():
     assert why(tri, np.zeros((0, 3), int)) == ("empty", "the mesh has no triangles")
 
 
-@needs_suzanne
 def test_render_with_the_demo_camera_warns_and_names_no_bottleneck(tmp_path, capsys):
     out = tmp_path / "o"
     rc = main(["render", U.config("mono"), "--out", str(out), "--set", f"scene.mesh={SUZANNE}",
@@ -160,7 +157,6 @@ def test_render_with_the_demo_camera_warns_and_names_no_bottleneck(tmp_path, cap
     assert "968 triangles are behind the near plane" in warn[0] and "camera.fit=auto" in warn[0]
 
 
-@needs_suzanne
 def test_render_with_no_camera_keys_draws_the_mesh(tmp_path, capsys):
     out = tmp_path / "o"
     rc = main(["render", "--out", str(out), "--set", f"scene.mesh={SUZANNE}",

@@ -6,9 +6,8 @@ PSNR >= 40 dB over the pixels both cover; 'reflectance-map' with a viewer
 at infinity (the reference then uses V = (0, 0, 1) too) to >= 35 dB.
 Skipped when moderngl or an EGL driver is missing, except where
 MANNAVISA_REQUIRE_GL=1 (CI, .ci/run): there they fail, so the oracle
-cannot drop out of CI unnoticed.  The file meshes' cases skip where
-../shared/data/meshes is not beside the checkout; the built-in meshes'
-cases run everywhere.  On a failure the two images and a diff
+cannot drop out of CI unnoticed.  The file meshes (teapot, Stanford
+bunny) are in the repository, tests/data/ (tests/meshdata.py).  On a failure the two images and a diff
 image are written to the test's tmp_path.
 """
 from __future__ import annotations
@@ -29,12 +28,12 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
 import glref  # noqa: E402
 
 from manna.mesh import load_mesh  # noqa: E402
+from meshdata import mesh_file  # noqa: E402
 from mannavisa.config import config_from_dict  # noqa: E402
 from mannavisa.system.driver import render_frames  # noqa: E402
 
 pytestmark = pytest.mark.skipif(not REQUIRE_GL and not glref.gl_available(), reason="no EGL OpenGL 3.3 context")
 
-MESH_DIR = Path(__file__).resolve().parents[2] / "shared" / "data" / "meshes"
 COVERAGE_MIN = 0.995
 PSNR_PHONG_MIN = 40.0
 PSNR_RM_MIN = 35.0
@@ -60,13 +59,8 @@ CAMERAS = {
 
 
 def mesh_path(name: str) -> Path:
-    p = MESH_DIR / name
-    if not p.exists():
-        # the file meshes live beside the checkout, not in it: a clone
-        # elsewhere skips these cases, while the built-in meshes' cases
-        # keep the oracle in CI (MANNAVISA_REQUIRE_GL fails on no GL only)
-        pytest.skip(f"test mesh {name} not found in ../shared/data/meshes")
-    return p
+    """The file mesh's path: tests/data/ (tests/meshdata.py)."""
+    return mesh_file(name)
 
 
 def test_gl_context():

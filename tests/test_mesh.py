@@ -1,6 +1,7 @@
 """Mesh loading (OBJ, PLY: manna.mesh) and procedural built-in scenes."""
 from __future__ import annotations
 
+import hashlib
 import struct
 import time
 from pathlib import Path
@@ -16,9 +17,9 @@ from manna.mesh.load import load_mesh
 from manna.mesh.mesh import Mesh, vertex_normals
 from manna.mesh.shapes import (BUILTIN_SCENES, make_builtin, make_builtin_fixed,
                                mean_visible_area)
+from meshdata import DATA, MESHES, mesh_file
 from mannavisa.errors import INPUT_ERRORS, UserError, user_message
 
-MESH_DIR = Path(__file__).resolve().parents[2] / "shared" / "data" / "meshes"
 
 
 def write(tmp_path, name, text):
@@ -471,17 +472,18 @@ def test_transformed():
     assert e.n_faces == 0 and e.name == "e"
 
 
-# --- shared test meshes ---------------------------------------------------
+# --- the public test meshes (tests/data/) ------------------------------------
 
-@pytest.mark.skipif(not MESH_DIR.is_dir(), reason="shared test meshes not present")
-@pytest.mark.parametrize("name,faces,verts", [
-    ("stanford-bunny", 69451, 35947), ("teapot", 6320, 3644),
-    ("spot", 5856, 2930), ("suzanne", 968, None),
-])
-def test_shared_meshes(name, faces, verts):
-    path = MESH_DIR / f"{name}.obj"
-    if not path.exists():
-        pytest.skip(f"{path.name} absent")
+@pytest.mark.parametrize("name", sorted(MESHES))
+def test_test_meshes(name):
+    """Each test mesh is in the repository, as tests/data/README.md lists
+    it (SHA-256 of the OBJ text), and loads to its counts."""
+    path = mesh_file(name)
+    readme = (DATA / "README.md").read_text()
+    assert f"{hashlib.sha256(path.read_bytes()).hexdigest()}  {name}" in readme
+    for f in DATA.iterdir():
+        assert f.stat().st_size < 1 << 20, f"{f.name}: a test file of 1 MB or more"
+    faces, verts = MESHES[name]
     # (its load time is a benchmark's business: at a load of 11 on the two
     # cores a 1 s bound here failed the bunny at 1.16 s)
     m = load_mesh(path)
@@ -491,7 +493,7 @@ def test_shared_meshes(name, faces, verts):
     assert m.faces.min() >= 0 and m.faces.max() < m.n_vertices
     assert np.isfinite(m.positions).all()
     np.testing.assert_allclose(np.linalg.norm(m.normals, axis=1), 1.0)
-    if name == "stanford-bunny":
+    if name == "stanford-bunny.obj":
         assert 0.15 < np.ptp(m.positions[:, 1]) < 0.16
 
 
