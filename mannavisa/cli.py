@@ -8,11 +8,12 @@ import sys
 import time
 from pathlib import Path
 
+from manna.scene import mesh_file
 from network.host.transport import InprocTransport, MPITransport
 from visa import paramset
 
 from . import progress
-from .config import dump_config, keys_markdown, keys_table, load_config
+from .config import BUILTIN_MESHES, dump_config, keys_markdown, keys_table, load_config
 from .errors import INPUT_ERRORS, ConfigError, UserError, describe_error, user_message
 from .launch import (STATUS_ENV, clean_partial, launch, record_done, record_error, record_pid,
                      report_progress, set_orphan_cleanup, under_mpi)
@@ -303,6 +304,7 @@ def cmd_run(args) -> int:
     np_ = args.np if args.np is not None else int(cfg["system"]["channels"]) + 1
     if np_ < 1:
         raise UserError(f"--np: must be at least 1, got {np_}")
+    _check_meshes(cfg)           # a bad or empty mesh: one line here, not a rank's error
     if resume is not None:
         wargs = ["--resume", args.out]
     else:
@@ -327,6 +329,15 @@ def cmd_run(args) -> int:
         if rc != 0:              # failed or interrupted: no temporary file, no half frame
             clean_partial(args.out, frame_files(cfg))
     return rc
+
+
+def _check_meshes(cfg) -> None:
+    """Load the scene's mesh files (MeshError: the file's one line).  With
+    camera.fit = auto the config has loaded them already (cached)."""
+    sc = cfg["scene"]
+    for m in [o["mesh"] for o in sc["objects"]] or [sc["mesh"]]:
+        if m not in BUILTIN_MESHES:
+            mesh_file(m)
 
 
 def _ignored(args, size: int) -> list[str]:

@@ -935,7 +935,7 @@ def _build(raw: dict, source: str, overrides: Iterable[str] | None,
             keys, msg = bad
             where = next((flat[k][1] for k in keys if k in flat), source)
             raise _err(f"{where}: {msg}")
-    bad = _fit_camera(cfg, explicit, notes)
+    bad = _fit_camera(cfg, explicit, notes, {k for k, (_v, w) in flat.items() if w.startswith("--set ")})
     if bad:
         keys, msg = bad
         where = next((flat[k][1] for k in keys if k in flat), source)
@@ -948,10 +948,14 @@ def _build(raw: dict, source: str, overrides: Iterable[str] | None,
     return cfg
 
 
-def _fit_camera(cfg: dict, explicit: set[str], notes: list | None):
+def _fit_camera(cfg: dict, explicit: set[str], notes: list | None, cli: set[str] = frozenset()):
     """camera.fit: "auto" unless the config gives camera.eye.  Auto frames
     the scene (manna.scene.framed_camera) and leaves fit = "off" with the
-    camera it chose, so the resolved config reproduces the frames."""
+    camera it chose, so the resolved config reproduces the frames.  It fits
+    near and far, and the stereo convergence and eye separation, too, unless
+    --set gives them (cli: the keys --set gave): a file's were chosen for
+    its own camera, and kept they would cut away, or look past, the scene
+    the fit framed."""
     cam = cfg["camera"]
     if "camera.fit" not in explicit:
         cam["fit"] = "off" if ("camera.eye" in explicit or cam["keys"]) else "auto"
@@ -971,7 +975,7 @@ def _fit_camera(cfg: dict, explicit: set[str], notes: list | None):
         return None
     cam["eye"], cam["target"] = fc["eye"], fc["target"]
     for k in ("near", "far"):
-        if f"camera.{k}" not in explicit:
+        if f"camera.{k}" not in cli:
             cam[k] = fc[k]
     if not cam["far"] > cam["near"]:
         return (("camera.near", "camera.far"),
@@ -979,15 +983,18 @@ def _fit_camera(cfg: dict, explicit: set[str], notes: list | None):
                 f"scene, got {_fmt(cam['near'])}")
     st = cfg["stereo"]
     conv0 = SCHEMA["stereo.convergence"].default
-    if "stereo.convergence" not in explicit:
+    if "stereo.convergence" not in cli:
         st["convergence"] = fc["distance"]
-    if "stereo.eye_separation" not in explicit:   # the default ratio to the default distance
+    if "stereo.eye_separation" not in cli:   # the default ratio to the default distance
         st["eye_separation"] = SCHEMA["stereo.eye_separation"].default * fc["distance"] / conv0
     if notes is not None:
         v = ", ".join(f"{x:.4g}" for x in cam["eye"])
         t = ", ".join(f"{x:.4g}" for x in cam["target"])
+        pinned = [k for k in ("camera.near", "camera.far", "stereo.convergence", "stereo.eye_separation")
+                  if k in cli]
         notes.append(f"camera framed (camera.fit = auto): eye [{v}], target [{t}], "
-                     f"near {cam['near']:.4g}, far {cam['far']:.4g}")
+                     f"near {cam['near']:.4g}, far {cam['far']:.4g}"
+                     + (f" ({' and '.join(pinned)} as --set gives)" if pinned else ""))
     return None
 
 

@@ -91,6 +91,11 @@ BAD_MESHES = [
     ("badfmt.ply", "ply\nformat ascii 2.0\nend_header\n", ["badfmt.ply:2"]),
     ("binnan.ply", ply_binary([(0, 0, 0), (1, 0, float("nan")), (0, 1, 0)], [(0, 1, 2)]), ["binnan.ply"]),
     ("bintrunc.ply", ply_binary([(0, 0, 0), (1, 0, 0), (0, 1, 0)], [(0, 1, 2)])[:-5], ["bintrunc.ply"]),
+    # a mesh with no triangles: nothing to draw is an input error, not a warning
+    ("empty.obj", "# nothing here\n", ["empty.obj", "no triangles"]),
+    ("verts_only.obj", TRI, ["verts_only.obj", "no triangles"]),
+    ("empty.ply", ply_ascii("", faces="", nv=0, nf=0), ["empty.ply", "no triangles"]),
+    ("verts_only.ply", ply_binary([(0, 0, 0), (1, 0, 0), (0, 1, 0)], []), ["verts_only.ply", "no triangles"]),
 ]
 
 
@@ -158,9 +163,6 @@ RENDERABLE = {
     "degenerate.obj": ("v 0 0 0\nv 1 0 0\nv 2 0 0\nv 0 1 0\nv 0.5 0.5 0\n"
                        "f 1 2 3\nf 1 1 2\nf 4 4 4\nf 1 2 4\nf 1 5 4\n"),          # collinear, repeated
     "zero_area_only.obj": "v 0 0 0\nv 1 0 0\nv 2 0 0\nf 1 2 3\nf 3 2 1\nf 1 1 1\n",
-    "empty.obj": "# nothing here\n",
-    "verts_only.obj": TRI,
-    "empty.ply": ply_ascii("", faces="", nv=0, nf=0),
     "behind.obj": "v -1 -1 10\nv 1 -1 10\nv 0 1 10\nf 1 2 3\n",                # behind the eye (z = 3)
     "aside.obj": "v 100 100 0\nv 101 100 0\nv 100 101 0\nf 1 2 3\n",
     "far.obj": "v -1 -1 -500\nv 1 -1 -500\nv 0 1 -500\nf 1 2 3\n",             # beyond camera.far
@@ -176,9 +178,6 @@ RENDERABLE = {
 
 #: what the one warning line of a scene that draws nothing says
 WHY_EMPTY = {
-    "empty.obj": "the mesh has no triangles",
-    "verts_only.obj": "the mesh has no triangles",
-    "empty.ply": "the mesh has no triangles",
     "behind.obj": "behind the near plane (or behind the eye) (camera.near = 0.1)",
     "aside.obj": "every triangle is outside the view",
     "far.obj": "beyond the far plane (camera.far = 100)",
@@ -208,7 +207,7 @@ def test_awkward_scene_renders(work, capsys, name, shading):
     if name == "near.obj":
         assert stats["per_frame"][0]["channels"]["mono"]["clipped"] > 0
         assert stats["totals"]["pixels_written"] > 0
-    if name in ("empty.obj", "verts_only.obj", "empty.ply", "behind.obj", "aside.obj", "far.obj",
+    if name in ("behind.obj", "aside.obj", "far.obj",
                 "zero_area_only.obj"):
         assert stats["totals"]["pixels_written"] == 0
         img = np.asarray(Image.open(work / "o" / "frame0001.png"))
@@ -277,3 +276,18 @@ def test_paper_machine_refuses_more_nodes(tmp_path, capsys):
     err = capsys.readouterr().err.strip()
     assert rc == 2 and len(err.splitlines()) == 1
     assert "topology 'clustered'" in err and "160 MANNA nodes" in err
+
+
+@pytest.mark.parametrize("fit", ["auto", "off"])
+@pytest.mark.parametrize("name", ["empty.obj", "empty.ply"])
+def test_empty_mesh_is_an_input_error_for_run(work, name, fit):
+    """`mannavisa run` (launcher and ranks, or --embedded) refuses a mesh
+    with no triangles in one line, exit 2, whether the camera fit has read
+    the file or not."""
+    content = dict((b[0], b[1]) for b in BAD_MESHES)[name]
+    (work / name).write_text(content)
+    for extra in (["--embedded"], ["--np", "2"]):
+        r = subprocess.run([sys.executable, "-m", "mannavisa.cli", "run", "c.toml", "--out", "o", "--force",
+                            "--set", f"scene.mesh={name}", "--set", f"camera.fit={fit}", *extra],
+                           capture_output=True, text=True, timeout=TIMEOUT, cwd=work)
+        assert_one_line_error(r.returncode, r.stderr, name, "no triangles")

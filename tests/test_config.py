@@ -237,9 +237,12 @@ def test_mesh_name_errors(tmp_path, monkeypatch):
     assert "did you mean 'sphere'?" in msg
     monkeypatch.chdir(tmp_path)
     (tmp_path / "models").mkdir()
-    (tmp_path / "models/bunny.obj").write_text("")
-    (tmp_path / "x.PLY").write_text("ply\nformat ascii 1.0\nelement vertex 0\nproperty float x\n"
-                                    "property float y\nproperty float z\nend_header\n")
+    # one triangle each: a mesh with none is an input error (tests/test_cli_errors.py)
+    (tmp_path / "models/bunny.obj").write_text("v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 3\n")
+    (tmp_path / "x.PLY").write_text("ply\nformat ascii 1.0\nelement vertex 3\nproperty float x\n"
+                                    "property float y\nproperty float z\nelement face 1\n"
+                                    "property list uchar int vertex_indices\nend_header\n"
+                                    "0 0 0\n1 0 0\n0 1 0\n3 0 1 2\n")
     for ok in ("torus", "spheres", "models/bunny.obj", "x.PLY"):
         assert config_from_dict({"scene": {"mesh": ok}})["scene"]["mesh"] == ok
 
@@ -400,8 +403,8 @@ def test_channels_error_names_override():
 def test_mesh_path_resolution(tmp_path, monkeypatch):
     cfgdir = tmp_path / "configs"
     cfgdir.mkdir()
-    (cfgdir / "here.obj").write_text("")
-    (tmp_path / "cwd.obj").write_text("")
+    (cfgdir / "here.obj").write_text("v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 3\n")
+    (tmp_path / "cwd.obj").write_text("v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 3\n")
     monkeypatch.chdir(tmp_path)
     p = cfgdir / "x.toml"
     for mesh, expect in [("here.obj", str(cfgdir / "here.obj")),  # next to the config file

@@ -14,6 +14,8 @@ from manna.camera import look_at, perspective
 from manna.errors import MannaError, MeshError
 from manna.mesh import shapes
 from manna.mesh.load import load_mesh
+from manna.mesh.obj import load_obj
+from manna.mesh.ply import load_ply
 from manna.mesh.mesh import Mesh, vertex_normals
 from manna.mesh.shapes import (BUILTIN_SCENES, make_builtin, make_builtin_fixed,
                                mean_visible_area)
@@ -175,9 +177,14 @@ def test_file_normals_normalised_and_zero_replaced(tmp_path):
 
 
 def test_vertices_without_faces_give_empty_mesh(tmp_path):
-    m = load_mesh(write(tmp_path, "nf.obj", SQUARE_V))
+    """The OBJ reader makes an empty mesh of a file without faces; loading
+    it as a scene's mesh is an input error naming the file."""
+    m = load_obj(write(tmp_path, "nf.obj", SQUARE_V))
     assert m.n_faces == 0 and m.n_vertices == 0 and m.faces.shape == (0, 3)
-    assert load_mesh(write(tmp_path, "blank.obj", "")).n_faces == 0
+    assert load_obj(write(tmp_path, "blank.obj", "")).n_faces == 0
+    for name in ("nf.obj", "blank.obj"):
+        with pytest.raises(MeshError, match=f"{name}: no triangles"):
+            load_mesh(tmp_path / name)
 
 
 # --- PLY ------------------------------------------------------------------
@@ -297,11 +304,14 @@ def test_ply_crlf_header(tmp_path, fmt):
 def test_ply_no_faces_is_empty(tmp_path):
     p = tmp_path / "pts.ply"
     p.write_bytes(ply_bytes("ascii", PLY_V, [], extras=False))
-    assert load_mesh(p).n_faces == 0
+    assert load_ply(p).n_faces == 0
     q = tmp_path / "novert.ply"
     q.write_bytes(b"ply\nformat binary_little_endian 1.0\nelement vertex 0\n"
                   b"property float x\nproperty float y\nproperty float z\nend_header\n")
-    assert load_mesh(q).n_faces == 0
+    assert load_ply(q).n_faces == 0
+    for f in (p, q):
+        with pytest.raises(MeshError, match=f"{f.name}: no triangles"):
+            load_mesh(f)
 
 
 # --- errors ---------------------------------------------------------------

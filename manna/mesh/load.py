@@ -14,12 +14,14 @@ from .ply import load_ply
 
 
 def load_mesh(path) -> Mesh:
-    """Load an .obj or .ply file (chosen by extension)."""
+    """Load an .obj or .ply file (chosen by extension).  A file with no
+    triangles is an input error: nothing of it could be drawn."""
     path = Path(path)
     ext = path.suffix.lower()
-    if ext == ".obj":
-        return load_obj(path)
-    if ext == ".ply":
-        return load_ply(path)
+    if ext in (".obj", ".ply"):
+        m = load_obj(path) if ext == ".obj" else load_ply(path)
+        if m.n_faces == 0:
+            raise MeshError(f"{path}: no triangles: an empty mesh has nothing to draw")
+        return m
     raise MeshError(f"{path}: unsupported mesh format {path.suffix or '(no extension)'!r}"
                     " (expected .obj or .ply)")
