@@ -510,7 +510,32 @@ def cmd_study_sensitivity(args) -> int:
     return 0
 
 
+#: the exit status of a command whose output pipe closed (`mannavisa keys | head -1`): as
+#: a command-line tool that SIGPIPE ended (128 + 13), without Python's traceback
+EXIT_PIPE = 141
+
+
 def main(argv=None) -> int:
+    """The command line: the command's status; a closed output pipe ends
+    it quietly with EXIT_PIPE."""
+    try:
+        try:
+            return _main(argv)
+        finally:                 # (argparse's --help and --version too, which exit)
+            sys.stdout.flush()   # a pipe closed early fails here, not at exit
+    except BrokenPipeError:
+        # what is still buffered cannot go anywhere: point stdout at
+        # /dev/null so the interpreter's flush at exit does not complain
+        try:
+            null = os.open(os.devnull, os.O_WRONLY)
+            os.dup2(null, sys.stdout.fileno())
+            os.close(null)
+        except (OSError, ValueError):
+            pass
+        return EXIT_PIPE
+
+
+def _main(argv=None) -> int:
     progress.announce_compiles()
     ap = build_parser()
     args = ap.parse_args(argv)
