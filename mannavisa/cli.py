@@ -30,7 +30,8 @@ from .studies.bandwidth import summary as sweep_summary
 from .studies.paper import format_table, paper_rows
 from .studies.sensitivity import format_summary, sensitivity_study
 from .system.checkpoint import DEFAULT_EVERY, DIR_NAME as CHECKPOINT_DIR
-from .system.checkpoint import Checkpointer, RunFinished, default_every, make_record, resume_point
+from .system.checkpoint import (OPTIONS, Checkpointer, RunFinished, default_every, make_record, remove_all,
+                                resume_hint, resume_line, resume_point)
 from .system.driver import render
 from .system.frames import frame_files, frame_warnings, write_animations
 from .system.run import run
@@ -69,6 +70,9 @@ def _trace_of(args):
                  {"config": Path(args.config).name if args.config else None})
 
 
+#: the --out of the run this process started (the interrupt message names it)
+_RUN_OUT: list = []
+
 #: what `mannavisa run` offers that a rank started by mpiexec cannot use
 NOT_UNDER_MPI = {
     "np": "the job's processes are mpiexec's -n",
@@ -89,8 +93,10 @@ def run_options(p: argparse.ArgumentParser, worker: bool = False):
                    help=f"write a checkpoint into DIR/{CHECKPOINT_DIR}/ every N frames (default: "
                         f"{DEFAULT_EVERY} for runs longer than {DEFAULT_EVERY} frames; 0: none)")
     p.add_argument("--resume", default=None, metavar="DIR",
-                   help="continue the run in DIR from its newest checkpoint (config, frames and --set "
-                        "from DIR; any process count)")
+                   help="continue the run in DIR from its newest checkpoint (config, frames, --set, "
+                        "--animate, --trace, --trace-frames and --keep-checkpoints from DIR; any process count)")
+    p.add_argument("--keep-checkpoints", action="store_true",
+                   help=f"keep DIR/{CHECKPOINT_DIR}/ when the run finishes (default: a finished run removes it)")
     g = p.add_argument_group("ignored under mpiexec (each gets one warning line)") if worker else p
     helps = ({k: f"ignored: {v}" for k, v in NOT_UNDER_MPI.items()} if worker else
              {"np": "OS processes (default: channels + 1); under mpiexec: mpiexec's -n",
@@ -227,7 +233,13 @@ def _checkpoints(cfg, args, notes, resume=None) -> Checkpointer:
             rec["every"] = args.checkpoint_every
         return Checkpointer(args.out, rec, resume)
     every = default_every(args.frames) if args.checkpoint_every is None else args.checkpoint_every
-    return Checkpointer(args.out, make_record(cfg, args.frames, every, args.config, args.overrides, notes))
+    return Checkpointer(args.out, make_record(cfg, args.frames, every, args.config, args.overrides, notes,
+                                              _options(args)))
+
+
+def _options(args) -> dict:
+    """The output options a resume takes from the run (checkpoint.OPTIONS)."""
+    return {k: getattr(args, k, v) for k, v in OPTIONS.items()}
 
 
 def _resumed(args):
@@ -247,6 +259,19 @@ def _resumed(args):
     if args.frames is not None and args.frames != rec["frames"]:
         raise UserError(f"--frames {args.frames}: the run in {d} has {rec['frames']} frames")
     args.out, args.config, args.overrides, args.frames = d, rec["config_file"], list(rec["overrides"]), rec["frames"]
+    # the output options are the run's own: --animate, --trace given again must agree
+    saved = rec["options"]
+    for k, v in saved.items():
+        given = getattr(args, k, OPTIONS[k])
+        if k == "keep_checkpoints":
+            setattr(args, k, bool(v or given))       # asking to keep them is always fine
+        elif given != OPTIONS[k] and given != v:
+            flag = "--" + k.replace("_", "-")
+            was = f"{flag} {v}" if v not in (True, False, None) else (flag if v else f"no {flag}")
+            raise UserError(f"{flag}: the run in {d} was started with {was}; --resume takes its options "
+                            "from it")
+        else:
+            setattr(args, k, v)
     return rec["config"], list(rec["notes"]), (path, body)
 
 
@@ -258,6 +283,7 @@ def _run_and_write(cfg, args, tp, notes=(), resume=None) -> int:
         # under the bundled launcher, which draws it; not under an mpiexec of one's own
         bar = report_progress if os.environ.get(STATUS_ENV) else not under_mpi()
     ck = _checkpoints(cfg, args, notes, resume)
+    ck.trace = trace
     stats, r = run(cfg, tp, frames=args.frames, out_dir=args.out, progress=bar, trace=trace,
                    checkpoints=ck)
     if tp.rank == 0:
@@ -269,6 +295,8 @@ def _run_and_write(cfg, args, tp, notes=(), resume=None) -> int:
         if trace is not None:
             trace.write(Path(args.out) / "trace.json")
         _write_outputs(args.out, stats, cfg)
+        if not args.keep_checkpoints:       # the run is whole: nothing to resume from any more
+            remove_all(args.out)
     return 0
 
 
@@ -291,6 +319,7 @@ def cmd_run(args) -> int:
             return 0
         _checkpoints(cfg, args, notes, resume)
         clean_partial(args.out, frame_files(cfg))     # what a killed --embedded run left
+        _say("note", [resume_line(args.out, *resume)])
     else:
         if args.out is None:
             raise UserError("--out: required (or --resume DIR)")
@@ -300,6 +329,7 @@ def cmd_run(args) -> int:
         prepare_out(args.out, args.force)
     if args.embedded:
         _say("note", notes)
+        _RUN_OUT[:] = [args.out]
         return _run_and_write(cfg, args, InprocTransport(), notes, resume)
     np_ = args.np if args.np is not None else int(cfg["system"]["channels"]) + 1
     if np_ < 1:
@@ -319,6 +349,9 @@ def cmd_run(args) -> int:
         wargs.append("--trace")
     if args.trace_frames is not None:
         wargs += ["--trace-frames", args.trace_frames]
+    if args.keep_checkpoints:
+        wargs.append("--keep-checkpoints")
+    _RUN_OUT[:] = [args.out]
     rc = 1
     bar = progress.FrameProgress(args.frames) if progress.wanted(args.frames) else None
     try:
@@ -328,6 +361,8 @@ def cmd_run(args) -> int:
             bar.close()
         if rc != 0:              # failed or interrupted: no temporary file, no half frame
             clean_partial(args.out, frame_files(cfg))
+    if rc != 0:
+        print(f"mannavisa: the run in {args.out} did not finish: {resume_hint(args.out)}", file=sys.stderr)
     return rc
 
 
@@ -399,7 +434,7 @@ def cmd_run_worker(args) -> int:
             return 0
         if tp.rank == 0:
             _say("warning", _ignored(args, tp.size))
-            _say("note", notes)
+            _say("note", notes + ([resume_line(args.out, *resume)] if resume is not None else []))
     try:
         if launched and args.resume is not None:
             cfg, notes, resume = _resumed(args)
@@ -562,7 +597,8 @@ def _main(argv=None) -> int:
         print(f"mannavisa: error: {user_message(e)}", file=sys.stderr)
         return getattr(e, "exit_code", UserError.exit_code)
     except KeyboardInterrupt:
-        print("mannavisa: interrupted", file=sys.stderr)
+        hint = f": {resume_hint(_RUN_OUT[0])}" if _RUN_OUT else ""
+        print(f"mannavisa: interrupted{hint}", file=sys.stderr)
         return 130
     return 1
 

@@ -74,7 +74,7 @@ def runs(tmp_path_factory):
     d = tmp_path_factory.mktemp("ckpt")
     mp = pytest.MonkeyPatch()
     full = d / "full"
-    assert cli.main(_args(full, "--embedded")) == 0
+    assert cli.main(_args(full, "--embedded", "--keep-checkpoints")) == 0
     stopped = d / "stopped"
     mp.setenv("MANNAVISA_FAULT", "raise@0@5")
     with pytest.raises(RuntimeError, match="injected fault at frame 5"):
@@ -193,7 +193,8 @@ def test_checkpoint_of_another_version_refused(runs, tmp_path, capsys):
 
 def test_checkpoint_of_another_config_refused(runs, tmp_path, capsys):
     other = tmp_path / "other"
-    assert cli.main(_args(other, "--embedded", scene=(*SCENE, "scene.hue=200"), frames=3, every=1)) == 0
+    assert cli.main(_args(other, "--embedded", "--keep-checkpoints", scene=(*SCENE, "scene.hue=200"), frames=3,
+                          every=1)) == 0
     capsys.readouterr()
     d = stopped_copy(runs, tmp_path)
     p = _newest(d)

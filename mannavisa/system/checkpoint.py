@@ -22,7 +22,12 @@ File DIR/checkpoints/frameNNNNNN.ckpt (NNNNNN: the next frame to render):
               nothing on disk is unpickled or run).  Not compressed: zlib's
               fastest level took as long as a 1280x1024 stereo frame.
 
-Written atomically (mannavisa/output.py); the newest KEEP are kept.
+Written atomically (mannavisa/output.py); the newest KEEP are kept while
+the run goes on; a run that finishes removes DIR/checkpoints/ unless
+--keep-checkpoints is given.  The record holds the run's output options
+(--animate, --trace, --trace-frames, --keep-checkpoints), which a resume
+takes from it; a traced run's checkpoint holds the trace so far ("trace":
+Trace.state()), so the resumed run writes the whole trace.
 DIR/config.toml, written when a checkpointing run starts, is the config
 a resume takes; each checkpoint carries the config too and the SHA-256
 of its TOML text, which must match DIR/config.toml.
@@ -45,7 +50,7 @@ from ..errors import UserError
 from ..output import atomic_write, write_text
 from ..rundir import CHECKPOINTS
 
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2       # 2: the trace so far, the output options
 MAGIC = b"MVCKPT\r\n"
 _HEAD = struct.Struct(">8sIQ32s")
 DIR_NAME = CHECKPOINTS
@@ -59,7 +64,7 @@ _int = (int, None)
 for _k, _s in {
     "checkpoint_part": {"roles": (dict, None)},
     "checkpoint": {"format": _int, "frame": _int, "config_sha256": (str, None), "record": (dict, None),
-                   "run": (dict, None), "roles": (dict, None)},
+                   "run": (dict, None), "roles": (dict, None), "trace": ((dict, type(None)), None)},
 }.items():
     if _k not in wire.registered_kinds():
         wire.register_kind(_k, _s)
@@ -257,13 +262,55 @@ def resume_point(out) -> tuple[Path, dict]:
     return path, body
 
 
-def make_record(cfg: dict, frames: int, every: int, config_file=None, overrides=(), notes=()) -> dict:
+#: the output options of `mannavisa run` a resume takes from the interrupted run
+OPTIONS = {"animate": False, "trace": False, "trace_frames": None, "keep_checkpoints": False}
+
+
+def make_record(cfg: dict, frames: int, every: int, config_file=None, overrides=(), notes=(),
+                options: dict | None = None) -> dict:
     """What a resume needs besides the state: the run's config and command
-    line as given (stats.json's provenance), its notes, frames, interval;
-    a checkpoint adds how many roles of each kind its state holds."""
+    line as given (stats.json's provenance), its notes, frames, interval,
+    output options (OPTIONS); a checkpoint adds how many roles of each kind
+    its state holds."""
     return {"config": cfg, "frames": int(frames), "every": int(every),
             "config_file": None if config_file is None else str(config_file),
-            "overrides": list(overrides), "notes": list(notes), "roles": {}}
+            "overrides": list(overrides), "notes": list(notes), "roles": {},
+            "options": {k: (options or {}).get(k, v) for k, v in OPTIONS.items()}}
+
+
+def remove_all(out) -> int:
+    """A finished run's checkpoints (DIR/checkpoints/): removed; returns
+    the bytes freed."""
+    ckdir = Path(out) / DIR_NAME
+    freed = 0
+    for _, p in listing(ckdir):
+        freed += p.stat().st_size
+        p.unlink(missing_ok=True)
+    if ckdir.is_dir():
+        for p in ckdir.glob(".*.tmp"):
+            p.unlink(missing_ok=True)
+        try:
+            ckdir.rmdir()
+        except OSError:           # something else of the user's is in it: leave it
+            pass
+    return freed
+
+
+def resume_line(out, path: Path, body: dict) -> str:
+    """What the resumed run says it continues from."""
+    f, n = int(body["frame"]), int(body["record"]["frames"])
+    return (f"resuming {out} from {Path(path).relative_to(out) if Path(path).is_relative_to(out) else path}: "
+            f"frames {f}-{n - 1} of {n} (frames 0-{f - 1} are on disk)")
+
+
+def resume_hint(out) -> str:
+    """The interrupt message's second half: how to continue (or why not)."""
+    found = listing(Path(out) / DIR_NAME)
+    if found:
+        return (f"continue it with `mannavisa run --resume {out}` (from {found[-1][1].name}: frame "
+                f"{found[-1][0]})")
+    return (f"no checkpoint in {Path(out) / DIR_NAME} to resume from (--checkpoint-every N writes one "
+            "every N frames)")
 
 
 class Checkpointer:
@@ -272,6 +319,7 @@ class Checkpointer:
     checkpoint every `every` frames (a collective: every rank calls it)."""
 
     def __init__(self, out_dir, record: dict, resume: tuple[Path, dict] | None = None):
+        self.trace = None          # rank 0 of a traced run: the Trace it fills (saved with the state)
         self.out = Path(out_dir)
         self.ckdir = self.out / DIR_NAME
         self.record = record
@@ -285,7 +333,20 @@ class Checkpointer:
         if self.resume is not None:
             path, body = self.resume
             self.resume = None
-            return restore(run, body, path)
+            first = restore(run, body, path)
+            if run.rank == 0 and self.trace is not None:
+                saved = body.get("trace")
+                if saved is None:
+                    raise CheckpointError(f"{path}: made by a run without --trace; it holds no trace so far")
+                try:
+                    self.trace.restore(saved["events"])
+                    # the run's own trace clock: where the next frame starts (ps), the links seen
+                    run._t_ps = int(saved["t_ps"])
+                    run._links_seen = set(saved["links_seen"])
+                except (KeyError, TypeError, ValueError) as e:
+                    raise CheckpointError(f"{path}: the saved trace does not fit this run "
+                                          f"({type(e).__name__}: {e})") from None
+            return first
         if run.rank == 0 and self.every > 0:
             write_text(self.out / "config.toml", dump_config(self.record["config"]))
         return 0
@@ -301,8 +362,12 @@ class Checkpointer:
         if run.rank != 0:
             return
         record = {**self.record, "roles": {k: len(v) for k, v in state["roles"].items()}}
+        trace = None
+        if self.trace is not None:
+            trace = _plain({"events": self.trace.state(), "t_ps": int(run._t_ps),
+                            "links_seen": sorted(run._links_seen)})
         body = {"format": FORMAT_VERSION, "frame": f + 1, "config_sha256": self.sha,
-                "record": _plain(record), **state}
+                "record": _plain(record), "trace": trace, **state}
         n = write(self.ckdir / file_name(f + 1), body)
         self.written.append((f + 1, n))
         prune(self.ckdir)

@@ -125,6 +125,29 @@ class Trace:
         t = np.atleast_1d(np.asarray(t, np.int64))
         self._chunks.append((group, None, "C", name, t, t, values))
 
+    # -- a checkpoint's copy (system/checkpoint.py) -------------------------
+    def state(self) -> dict:
+        """The events so far as plain values (numpy integer and float
+        columns kept as arrays, strings as lists): a checkpoint saves them,
+        restore() puts them back, and the trace written at the end is the
+        one an uninterrupted run writes."""
+        def col(v):
+            if isinstance(v, np.ndarray) and v.dtype.kind in "US":
+                return [str(x) for x in v.tolist()]
+            return v
+        return {"groups": dict(self._groups),
+                "tracks": {g: [[t, list(k)] for t, k in tr.items()] for g, tr in self._tracks.items()},
+                "chunks": [[g, t, ph, col(names), t0, t1, {k: col(v) for k, v in args.items()}]
+                           for g, t, ph, names, t0, t1, args in self._chunks]}
+
+    def restore(self, st: dict):
+        def key(k):                   # msgpack made the sort keys' tuples lists
+            return tuple(key(x) for x in k) if isinstance(k, list) else k
+        self._groups = {str(g): int(o) for g, o in st["groups"].items()}
+        self._tracks = {g: {t: key(k) for t, k in tr} for g, tr in st["tracks"].items()}
+        self._chunks = [(g, t, ph, names, np.asarray(t0, np.int64), np.asarray(t1, np.int64), dict(args))
+                        for g, t, ph, names, t0, t1, args in st["chunks"]]
+
     # ------------------------------------------------------------------
     def to_bytes(self) -> bytes:
         pid = {g: i + 1 for i, g in enumerate(sorted(self._groups, key=lambda g: (self._groups[g], g)))}
