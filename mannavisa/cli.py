@@ -45,8 +45,12 @@ def _common(p: argparse.ArgumentParser, out_required: bool = True):
                    help="output directory (created if missing)" + ("" if out_required else "; with --resume: DIR"))
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="SECTION.KEY=VALUE",
                    help="override a config key (repeatable; `mannavisa keys` lists them)")
-    p.add_argument("--frames", type=int, default=1, help="frames to render (default 1)")
+    p.add_argument("--frames", type=int, default=1, help="frames to render (default %(default)s)")
     p.add_argument("--force", action="store_true", help="overwrite an existing run in --out")
+
+
+def _action(p: argparse.ArgumentParser, dest: str) -> argparse.Action:
+    return next(a for a in p._actions if a.dest == dest)
 
 
 def _animate(p: argparse.ArgumentParser):
@@ -89,6 +93,7 @@ def run_options(p: argparse.ArgumentParser, worker: bool = False):
     _animate(p)
     _trace_opts(p)
     p.set_defaults(frames=None)       # 1, or with --resume the run's own
+    _action(p, "frames").help = "frames to render (default 1; with --resume: the run's own)"
     p.add_argument("--checkpoint-every", type=int, default=None, metavar="N",
                    help=f"write a checkpoint into DIR/{CHECKPOINT_DIR}/ every N frames (default: "
                         f"{DEFAULT_EVERY} for runs longer than {DEFAULT_EVERY} frames; 0: none)")
@@ -143,6 +148,8 @@ def build_parser() -> argparse.ArgumentParser:
     r = ssub.add_parser("bandwidth", help="throughput sweep of any config key(s): results.csv + chart")
     _common(r)
     r.set_defaults(frames=2)   # frame 0 sends no RM: system.rm_every_frame needs 2
+    _action(r, "frames").help = ("frames each point renders (default %(default)s: frame 0 sends no "
+                                 "reflectance maps, so system.rm_every_frame needs a second)")
     r.add_argument("--sweep", action="append", default=[], required=True, metavar="SECTION.KEY=V1,V2,...",
                    help="values of a config key (once or twice; the second gives one line per value); "
                         "every value is checked before any point runs")
