@@ -35,7 +35,7 @@ from .system.checkpoint import (OPTIONS, Checkpointer, RunFinished, default_ever
 from .system.driver import render
 from .system.frames import frame_files, frame_warnings, write_animations
 from .system.run import run
-from .system.trace import Trace, parse_frames
+from .system.trace import GZIP_EVENTS, Trace, parse_frames
 
 
 def _common(p: argparse.ArgumentParser, out_required: bool = True):
@@ -61,7 +61,8 @@ def _animate(p: argparse.ArgumentParser):
 
 def _trace_opts(p: argparse.ArgumentParser):
     p.add_argument("--trace", action="store_true",
-                   help="write the virtual timeline to DIR/trace.json (Chrome trace format: Perfetto, chrome://tracing)")
+                   help="write the virtual timeline to DIR/trace.json (Chrome trace format: Perfetto, "
+                        f"chrome://tracing); above {GZIP_EVENTS:,} events gzip-compressed, DIR/trace.json.gz")
     p.add_argument("--trace-frames", metavar="A:B", default=None,
                    help="trace frames A to B-1 only (implies --trace)")
 
@@ -189,7 +190,8 @@ def _say(kind: str, lines) -> None:
 
 
 def _files(out) -> list[str]:
-    return sorted(p.name for p in Path(out).iterdir() if p.is_file() and p.suffix in (".png", ".json", ".toml"))
+    return sorted(p.name for p in Path(out).iterdir()
+                  if p.is_file() and (p.suffix in (".png", ".json", ".toml") or p.name.endswith(".json.gz")))
 
 
 def _write_outputs(out, stats: dict, cfg: dict) -> None:

@@ -1,6 +1,6 @@
 """A run's virtual timeline: the Chrome Trace Event file (``--trace``:
 DIR/trace.json, the JSON Object Format that Perfetto's UI and
-chrome://tracing open) and the split of each frame's time by resource
+chrome://tracing open; above GZIP_EVENTS events DIR/trace.json.gz) and the split of each frame's time by resource
 (stats.json ``time_by_resource_s``).
 
 Layout of the trace: one trace "process" per kind of resource and one
@@ -24,6 +24,7 @@ resource (a setup processor, a compositor) adds a group with
 """
 from __future__ import annotations
 
+import gzip
 import json
 from pathlib import Path
 
@@ -35,6 +36,11 @@ from visa.node import TL_DRAIN, TL_FCM_INIT, TL_RM_LOAD, TL_TRIANGLES, TL_WAIT
 from ..errors import UserError
 from ..output import atomic_write
 from ..stats import SPLIT_KEYS
+
+#: above this many events the trace is written gzip-compressed (trace.json.gz): 24 showroom
+#: frames make 481,369 events, 67 MB of JSON, 4.4 MB compressed (docs/outputs.md)
+GZIP_EVENTS = 100_000
+GZIP_LEVEL = 6            # zlib's default: 1 would save a second of 2.3 for a 38 % larger file
 
 PS_PER_S = 10 ** 12
 PS_PER_US = 10 ** 6
@@ -189,9 +195,22 @@ class Trace:
         body = ",\n".join(lines)
         return (f'{{"displayTimeUnit":"ns","otherData":{other},"traceEvents":[\n{body}\n]}}\n').encode()
 
-    def write(self, path):
+    def n_events(self) -> int:
+        """Events of the file but the metadata (names, sort order)."""
+        return int(sum(len(c[4]) for c in self._chunks))
+
+    def write(self, path) -> Path:
+        """Write the trace to path (DIR/trace.json); above GZIP_EVENTS
+        events gzip-compressed, to path + ".gz" (Perfetto's UI and
+        chrome://tracing open it as it is).  Returns the path written."""
         data = self.to_bytes()
-        atomic_write(Path(path), lambda f: f.write(data))
+        path = Path(path)
+        if self.n_events() > GZIP_EVENTS:
+            # mtime 0 and no file name in the header: the same bytes on every run
+            data = gzip.compress(data, compresslevel=GZIP_LEVEL, mtime=0)
+            path = path.with_name(path.name + ".gz")
+        atomic_write(path, lambda f: f.write(data))
+        return path
 
 
 def _us_column(ps: np.ndarray) -> list[str]:
