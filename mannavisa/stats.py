@@ -295,24 +295,34 @@ def summary(stats: dict, out, files: list[str]) -> str:
     wall = stats["wall_time_s"]
     u = stats["utilization"]
     render = stats["command"] == RENDER
+    idle = stats["bottleneck"] == "none"     # nothing rendered: no rate, no resource busy
     alone = "  (the VISA alone: render times no MANNA or network)" if render else ""
+    arch = stats.get("architecture") or {}
+    if arch.get("setup") == "dedicated":     # vertex and index records, not parameter sets
+        per = arch.get("link_bytes_per_triangle")
+        size = ("link bytes/triangle", "-" if per is None else f"{per:.1f}  (vertex and index records to the "
+                                                                 "setup processor)")
+    else:
+        size = ("parameter set", f"{stats['parameter_set_bytes']} bytes each")
     rows = [
         ("frames", f"{stats['frames']}" + (f" x {len(stats['channels'])} channels"
                                            if len(stats["channels"]) > 1 else "")),
         ("virtual time", f"{vt * 1e3:.3f} ms" + alone),
         ("wall time", f"{wall:.3f} s  (wall/virtual {wall / vt:.2f})" if vt > 0 else f"{wall:.3f} s"),
-        ("frames/s", f"{stats['frames_per_s']:.1f}  (virtual)"),
-        ("polygons/s", _rate(stats["polygons_per_s"]) + ("  (all channels)" if len(stats["channels"]) > 1
-                                                         else "")),
-        ("parameter set", f"{stats['parameter_set_bytes']} bytes"),
+        *([] if idle else [
+            ("frames/s", f"{stats['frames_per_s']:.1f}  (virtual)"),
+            ("polygons/s", _rate(stats["polygons_per_s"]) + ("  (all channels)" if len(stats["channels"]) > 1
+                                                             else ""))]),
+        size,
         ("pixels written", f"{stats['pixels_written']}"),
         ("bottleneck", stats["bottleneck"] + ("  (no parameter set was rendered)"
                                               if stats["bottleneck"] == "none" else "")),
     ]
-    if not render:      # render: the slowest channel is busy all its frame by construction
+    if not render and not idle:   # render: the slowest channel is busy all its frame by construction
         rows.append(("utilisation", "  ".join(f"{k} {v:.1%}" for k, v in u.items() if v is not None)))
-    if stats["links"]:
-        ranked = sorted(stats["links"], key=lambda l: -l["utilization"])
+    busy_links = [l for l in stats["links"] if l["utilization"] > 0]
+    if busy_links and not idle:
+        ranked = sorted(busy_links, key=lambda l: -l["utilization"])
         top = [l for l in ranked if l["utilization"] >= 0.9] or ranked[:3]   # every saturated link
         rows.append(("busiest links", ", ".join(f"{l['name']} {l['utilization']:.1%}" for l in top)))
     w = max(len(k) for k, _ in rows)

@@ -98,7 +98,8 @@ class _Pipe:
 def inspect_page(chromium: str, url: str, timeout: float = 90.0) -> dict:
     """Open url in a fresh headless Chromium; returns {"errors": console
     errors and uncaught exceptions, "requests": URLs fetched,
-    "images": [(complete, naturalWidth, naturalHeight, alt)], "svgs": n,
+    "images": [(complete, naturalWidth, naturalHeight, alt)], "rects": [(x, y, width,
+    height)] of each image as laid out, "svgs": n,
     "text": the body's text}."""
     to_child_r, to_child_w = os.pipe()
     from_child_r, from_child_w = os.pipe()
@@ -126,7 +127,9 @@ def inspect_page(chromium: str, url: str, timeout: float = 90.0) -> dict:
         cdp.wait_event("Page.loadEventFired", timeout=timeout)
         ev = cdp.send("Runtime.evaluate", {"returnByValue": True, "expression": (
             "JSON.stringify({images: Array.from(document.images).map(i => [i.complete, i.naturalWidth, "
-            "i.naturalHeight, i.alt]), svgs: document.querySelectorAll('svg').length, "
+            "i.naturalHeight, i.alt]), rects: Array.from(document.images).map(i => {const r = "
+            "i.getBoundingClientRect(); return [r.x, r.y, r.width, r.height];}), "
+            "svgs: document.querySelectorAll('svg').length, "
             "text: document.body.innerText})")}, session=sid)
         page = json.loads(ev["result"]["value"])
         errors, requests = [], []
