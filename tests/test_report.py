@@ -68,6 +68,11 @@ def test_report_opens_in_chromium(stereo_report):
     assert [a for *_, a in imgs[:3]] == ["left, frame 1", "right, frame 1", "anaglyph, frame 1"]
     assert r["svgs"] == 2
     assert "The links limit this run" in r["text"] and "system.link_bandwidth" in r["text"]
+    # the stereo pair side by side, each half the row; the anaglyph below them
+    (lx, ly, lw, lh), (rx, ry, rw, rh), (ax, ay, aw, ah) = r["rects"][:3]
+    assert ly == ry and rx >= lx + lw and lw == rw and lw > 0
+    assert ay >= ly + lh and ax == lx
+    assert "2x link bandwidth" in r["text"] and "MANNA load per node" in r["text"]
 
 
 def test_topology_draws_every_crossbar_and_link():
