@@ -23,6 +23,10 @@ RENDER, RUN = "render", "run"
 #: the bottlenecks): what the VISA that finished the frame last was doing
 SPLIT_KEYS = ("manna", "link", "setup", "visa", "frame-buffer", "compositing")
 
+#: stats.json "triangles": the geometry's counts per view, in this order
+TRIANGLE_KEYS = ("object_culled", "triangles_in", "nonfinite", "culled", "outside", "clipped", "degenerate",
+                 "empty", "parameter_sets")
+
 #: key -> (type, meaning); "render:" / "run:" say where the two differ
 TOP_KEYS: dict[str, tuple[str, str]] = {
     "schema": ("integer", f"layout version of this file ({SCHEMA_VERSION})"),
@@ -39,6 +43,12 @@ TOP_KEYS: dict[str, tuple[str, str]] = {
                                      "system.decomposition tiles or depth, each view's VISAs `mono.0`.. "
                                      "(`left.0`, `left.1`, `right.0`, `right.1`)"),
     "mesh": ("table", "`name`, `triangles`, `vertices` of the scene's mesh"),
+    "triangles": ("table", "where the mesh's triangles went in MANNA's geometry, per view (each view once, "
+                           "whatever its VISAs), summed over the frames: `{view: {key: count}}` with "
+                           "`object_culled` (objects culled as a whole by their bounding sphere, never "
+                           "processed), `triangles_in`, `nonfinite`, `culled` (back faces), `outside` (the "
+                           "view), `clipped` (cut by the view's planes into pieces), `degenerate`, `empty` "
+                           "and `parameter_sets` (what was set up and sent)"),
     "virtual_time_s": ("array of floats", "modeled time of each frame, s (render: the slowest channel's "
                                           "VISA time; run: the latest of MANNA, network and VISA)"),
     "frames_per_s": ("float", "frames / total virtual time (0 when no time passed)"),
@@ -240,9 +250,12 @@ def render_stats(cfg: dict, names: list[str], per_channel_frames: list[dict], me
              "fb_stall": stall[n] / total if total else 0.0} for n in names]
     cand = {"link": None, "visa": max((v["busy"] for v in visa), default=0.0), "manna": None,
             "setup": None, "compositing": None}
+    tri = {n: {k: int(sum(fst[n].get(k, 0) for fst in per_channel_frames)) for k in TRIANGLE_KEYS}
+           for n in names}
     return {
         "frames": len(per_frame),
         "virtual_time_s": times,
+        "triangles": tri,
         "polygons_per_s": psets / total if total > 0 else 0.0,
         "parameter_sets": psets,
         "parameter_set_bytes": int(record_bytes),
@@ -289,6 +302,28 @@ def _rate(x: float) -> str:
     return f"{x / 1e6:.2f} M" if x >= 1e6 else f"{x / 1e3:.1f} K"
 
 
+def _triangle_rows(stats: dict) -> list[tuple[str, str]]:
+    """Where the triangles went, per view and frame (the mean when there
+    are several): the mesh's, culled by object and by back face, outside
+    the view, clipped, and the parameter sets sent."""
+    tri = stats.get("triangles") or {}
+    if not tri:
+        return []
+    n = len(tri) * max(stats["frames"], 1)
+    t = {k: sum(v.get(k, 0) for v in tri.values()) / n for k in TRIANGLE_KEYS}
+
+    def c(x):
+        return f"{x:,.0f}" if float(x).is_integer() else f"{x:,.1f}"
+    what = "per view and frame" + (f", the mean of {len(tri)} view(s) x {stats['frames']} frame(s)" if n > 1 else "")
+    parts = [f"{c(t['object_culled'] + t['triangles_in'])} in"]
+    parts += [f"{c(t[k])} {w}" for k, w in (("object_culled", "object-culled"), ("culled", "back-face culled"),
+                                           ("outside", "outside the view"), ("nonfinite", "non-finite"),
+                                           ("degenerate", "degenerate"), ("empty", "empty"))
+              if t[k] or k in ("culled", "outside")]
+    parts.append(f"{c(t['clipped'])} clipped (cut into pieces at the view's planes)")
+    return [("triangles", f"{', '.join(parts)} -> {c(t['parameter_sets'])} parameter sets sent  ({what})")]
+
+
 def summary(stats: dict, out, files: list[str]) -> str:
     """The table `render` and `run` print, then the output path."""
     vt = sum(stats["virtual_time_s"])
@@ -313,6 +348,7 @@ def summary(stats: dict, out, files: list[str]) -> str:
             ("frames/s", f"{stats['frames_per_s']:.1f}  (virtual)"),
             ("polygons/s", _rate(stats["polygons_per_s"]) + ("  (all channels)" if len(stats["channels"]) > 1
                                                              else ""))]),
+        *_triangle_rows(stats),
         size,
         ("pixels written", f"{stats['pixels_written']}"),
         ("bottleneck", stats["bottleneck"] + ("  (no parameter set was rendered)"

@@ -41,7 +41,7 @@ from ..config import TILE_GRID, decomposition_layout
 from ..errors import ConfigError
 from ..output import write_png
 from ..progress import FrameProgress
-from ..stats import CHANNEL_KEYS, bottleneck
+from ..stats import CHANNEL_KEYS, TRIANGLE_KEYS, bottleneck
 from . import protocol as proto
 from .frames import RunScene, composite, composite_planes, image_name
 from .trace import RunFrame, to_ps, trace_end
@@ -85,9 +85,13 @@ def _check_descriptors(r, rows, ready, manna, view_sets, n_nodes, n_chan, n_view
                and math.isfinite(m[1]) and m[1] >= 0 for m in manna):
         raise _bad(who, "bad MANNA node finish times")
     if not (isinstance(view_sets, list) and all(
-            isinstance(x, list) and len(x) == 2 and type(x[0]) is int and 0 <= x[0] < n_nodes
+            isinstance(x, list) and len(x) == 3 and type(x[0]) is int and 0 <= x[0] < n_nodes
             and isinstance(x[1], list) and len(x[1]) == n_views
-            and all(type(n) is int and 0 <= n < (1 << 40) for n in x[1]) for x in view_sets)):
+            and all(type(n) is int and 0 <= n < (1 << 40) for n in x[1])
+            and isinstance(x[2], list) and len(x[2]) == n_views
+            and all(isinstance(c, list) and len(c) == len(TRIANGLE_KEYS)
+                    and all(type(n) is int and 0 <= n < (1 << 40) for n in c) for c in x[2])
+            for x in view_sets)):
         raise _bad(who, "bad parameter-set counts per view")
 
 
@@ -302,6 +306,7 @@ class Run:
         self.compose_bytes = {}                   # depth compositing links: name -> bytes
         self.compose_busy = {}
         self.view_sets = 0                        # parameter sets MANNA made, each view once
+        self.triangles = [[0] * len(TRIANGLE_KEYS) for _ in self.chans]   # per view: stats.TRIANGLE_KEYS
         self.manna_busy = np.zeros(self.n_nodes)
         self.per_frame = []
         self.wire_bytes = 0
@@ -407,7 +412,8 @@ class Run:
         view_sets = []
         for k, node in sorted(self.nodes.items()):
             t = node.frame_table(f, fs.chans, fs.models, rm_jobs.get(k, ()), self.units)
-            view_sets.append([k, [int(st["parameter_sets"]) for st in node.stats]])
+            view_sets.append([k, [int(st["parameter_sets"]) for st in node.stats],
+                              [[int(st.get(x, 0)) for x in TRIANGLE_KEYS] for st in node.stats]])
             # one envelope per RM block and per channel's parameter-set
             # stream; the link messages (batches) are listed inside it
             wire_len = np.zeros(len(t.seq), np.int64)
@@ -617,6 +623,9 @@ class Run:
             _check_descriptors(r, rw, rd, b["manna"], b.get("view_sets"), self.n_nodes,
                                len(self.units), len(self.chans))
             view_sets += sum(sum(x[1]) for x in b["view_sets"])
+            for x in b["view_sets"]:       # where each view's triangles went
+                for v, c in enumerate(x[2]):
+                    self.triangles[v] = [a + n for a, n in zip(self.triangles[v], c)]
             rows.append(rw)
             ready.append(rd)
             manna.extend(b["manna"])
@@ -846,7 +855,7 @@ class Run:
                 "visa_stall": self.visa_stall, "manna_busy": self.manna_busy,
                 "per_frame": self.per_frame, "wire_bytes": int(self.wire_bytes),
                 "psets": int(self.psets), "pset_bytes": int(self.pset_bytes),
-                "view_sets": int(self.view_sets), "setup_busy": self.setup_busy,
+                "view_sets": int(self.view_sets), "triangles": self.triangles, "setup_busy": self.setup_busy,
                 "compose_bytes": dict(self.compose_bytes), "compose_busy": dict(self.compose_busy)}
 
     def restore(self, s: dict) -> None:
@@ -868,7 +877,7 @@ class Run:
         self.startup_loads = dict(enumerate(int(x) for x in loads))
         self.startup_rm_entries = s["startup_rm_entries"]
         for k in ("frame_times", "link_bytes", "link_busy", "per_frame", "wire_bytes", "psets",
-                  "pset_bytes", "view_sets", "compose_bytes", "compose_busy"):
+                  "pset_bytes", "view_sets", "triangles", "compose_bytes", "compose_busy"):
             setattr(self, k, s[k])
         for k in ("visa_busy", "visa_stall", "manna_busy", "setup_busy"):
             copy_into(getattr(self, k), s[k], k)
@@ -902,6 +911,8 @@ class Run:
         return {
             "frames": len(self.frame_times),
             "virtual_time_s": self.frame_times,
+            "triangles": {ch.name: dict(zip(TRIANGLE_KEYS, (int(n) for n in self.triangles[v])))
+                          for v, ch in enumerate(self.chans)},
             "polygons_per_s": self.view_sets / total if total > 0 else 0.0,
             "parameter_sets": int(self.psets),
             "parameter_set_bytes": rs,
