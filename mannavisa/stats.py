@@ -314,14 +314,14 @@ def _triangle_rows(stats: dict) -> list[tuple[str, str]]:
 
     def c(x):
         return f"{x:,.0f}" if float(x).is_integer() else f"{x:,.1f}"
-    what = "per view and frame" + (f", the mean of {len(tri)} view(s) x {stats['frames']} frame(s)" if n > 1 else "")
+    what = "  (mean per view and frame)" if n > 1 else ""
     parts = [f"{c(t['object_culled'] + t['triangles_in'])} in"]
     parts += [f"{c(t[k])} {w}" for k, w in (("object_culled", "object-culled"), ("culled", "back-face culled"),
                                            ("outside", "outside the view"), ("nonfinite", "non-finite"),
                                            ("degenerate", "degenerate"), ("empty", "empty"))
               if t[k] or k in ("culled", "outside")]
-    parts.append(f"{c(t['clipped'])} clipped (cut into pieces at the view's planes)")
-    return [("triangles", f"{', '.join(parts)} -> {c(t['parameter_sets'])} parameter sets sent  ({what})")]
+    parts.append(f"{c(t['clipped'])} clipped")
+    return [("triangles", f"{', '.join(parts)} -> {c(t['parameter_sets'])} parameter sets sent{what}")]
 
 
 def summary(stats: dict, out, files: list[str]) -> str:
