@@ -8,7 +8,7 @@ import sys
 import time
 from pathlib import Path
 
-from manna.scene import mesh_file
+from manna.mesh.load import check_not_empty
 from network.host.transport import InprocTransport, MPITransport
 from visa import paramset
 
@@ -376,12 +376,12 @@ def cmd_run(args) -> int:
 
 
 def _check_meshes(cfg) -> None:
-    """Load the scene's mesh files (MeshError: the file's one line).  With
-    camera.fit = auto the config has loaded them already (cached)."""
+    """A scene mesh file without triangles: its one line here, exit 2,
+    rather than a rank's error (a quick scan: manna.mesh.load)."""
     sc = cfg["scene"]
     for m in [o["mesh"] for o in sc["objects"]] or [sc["mesh"]]:
         if m not in BUILTIN_MESHES:
-            mesh_file(m)
+            check_not_empty(m)
 
 
 def _ignored(args, size: int) -> list[str]:

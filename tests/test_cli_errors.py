@@ -279,13 +279,13 @@ def test_paper_machine_refuses_more_nodes(tmp_path, capsys):
 
 
 @pytest.mark.parametrize("fit", ["auto", "off"])
-@pytest.mark.parametrize("name", ["empty.obj", "empty.ply"])
+@pytest.mark.parametrize("name", ["empty.obj", "empty.ply", "verts_only.obj", "verts_only.ply"])
 def test_empty_mesh_is_an_input_error_for_run(work, name, fit):
     """`mannavisa run` (launcher and ranks, or --embedded) refuses a mesh
     with no triangles in one line, exit 2, whether the camera fit has read
     the file or not."""
     content = dict((b[0], b[1]) for b in BAD_MESHES)[name]
-    (work / name).write_text(content)
+    (work / name).write_bytes(content if isinstance(content, bytes) else content.encode())
     for extra in (["--embedded"], ["--np", "2"]):
         r = subprocess.run([sys.executable, "-m", "mannavisa.cli", "run", "c.toml", "--out", "o", "--force",
                             "--set", f"scene.mesh={name}", "--set", f"camera.fit={fit}", *extra],

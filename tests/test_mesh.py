@@ -301,6 +301,24 @@ def test_ply_crlf_header(tmp_path, fmt):
     np.testing.assert_array_equal(load_mesh(p).positions, PLY_V)
 
 
+def test_quick_empty_check_agrees_with_the_loader(tmp_path):
+    """check_not_empty (the launcher's scan) refuses what load_mesh finds
+    empty, with the same line, and passes the test meshes."""
+    from manna.mesh.load import check_not_empty
+    for name in MESHES:
+        check_not_empty(mesh_file(name))
+    cases = {"nf.obj": SQUARE_V, "blank.obj": "", "pts.ply": ply_bytes("ascii", PLY_V, [], extras=False),
+             "pts2.ply": ply_bytes("binary_little_endian", PLY_V, [], extras=False)}
+    for name, data in cases.items():
+        p = tmp_path / name
+        p.write_bytes(data if isinstance(data, bytes) else data.encode())
+        with pytest.raises(MeshError) as a:
+            load_mesh(p)
+        with pytest.raises(MeshError) as b:
+            check_not_empty(p)
+        assert str(a.value) == str(b.value)
+
+
 def test_ply_no_faces_is_empty(tmp_path):
     p = tmp_path / "pts.ply"
     p.write_bytes(ply_bytes("ascii", PLY_V, [], extras=False))
