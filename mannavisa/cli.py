@@ -29,7 +29,7 @@ from .studies.bandwidth import base_config, bandwidth_study, check_points, knee,
 from .studies.bandwidth import summary as sweep_summary
 from .studies.paper import format_table, paper_rows
 from .studies.sensitivity import format_summary, sensitivity_study
-from .system.checkpoint import DEFAULT_EVERY, DIR_NAME as CHECKPOINT_DIR
+from .system.checkpoint import DEFAULT_EVERY, DIR_NAME as CHECKPOINT_DIR, listing as ck_listing
 from .system.checkpoint import (OPTIONS, Checkpointer, RunFinished, default_every, make_record, remove_all,
                                 resume_hint, resume_line, resume_point)
 from .system.driver import render
@@ -370,7 +370,8 @@ def cmd_run(args) -> int:
             bar.close()
         if rc != 0:              # failed or interrupted: no temporary file, no half frame
             clean_partial(args.out, frame_files(cfg))
-    if rc != 0:
+    if rc != 0 and ck_listing(Path(args.out) / CHECKPOINT_DIR):
+        # resumable: say how (a failure without a checkpoint keeps its one error line)
         print(f"mannavisa: the run in {args.out} did not finish: {resume_hint(args.out)}", file=sys.stderr)
     return rc
 

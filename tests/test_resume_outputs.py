@@ -102,7 +102,8 @@ def test_a_stopped_run_says_how_to_resume(tmp_path):
     assert f"continue it with `mannavisa run --resume {d}` (from frame000004.ckpt: frame 4)" in r.stderr, r.stderr
     d2 = tmp_path / "k0"
     r = U.run_cli(_args(d2, "--np", "2", every=0), env=U.child_env(MANNAVISA_FAULT="kill@1@1"), timeout=240)
-    assert r.returncode != 0 and "no checkpoint in" in r.stderr and "--checkpoint-every N" in r.stderr, r.stderr
+    # nothing to resume from: the failure keeps its one error line
+    assert r.returncode != 0 and "--resume" not in r.stderr and len(r.stderr.strip().splitlines()) == 1, r.stderr
 
 
 def test_interrupt_message_gives_the_resume_command(tmp_path, capsys, monkeypatch):

@@ -37,18 +37,25 @@ _PLY_FACES = re.compile(rb"(?m)^element[ \t]+face[ \t]+(\d+)")
 
 
 def check_not_empty(path) -> None:
-    """MeshError (load_mesh's line) when the file plainly has no faces: an
-    OBJ without an `f` statement, a PLY whose header declares no face
-    element or 0 faces.  A quick scan, not a parse (the launcher checks
-    before the ranks load the file; a file it passes may still fail
-    there)."""
+    """MeshError (load_mesh's line) when the file has no triangles, found
+    cheaply: a file that plainly has faces (an OBJ `f` statement, a PLY
+    header declaring face elements) is not loaded here; one that may have
+    none is, and only its emptiness is reported (another fault of the
+    file is left to whoever loads it: the ranks of a run)."""
     path = Path(path)
     data = read_mesh_bytes(path)
     ext = path.suffix.lower()
-    if ext == ".obj" and not _OBJ_FACE.search(data):
-        raise MeshError(empty_message(path))
+    if ext == ".obj" and _OBJ_FACE.search(data):
+        return
     if ext == ".ply":
         head = data[:data.find(b"end_header")] if b"end_header" in data else data[:65536]
         m = _PLY_FACES.search(head)
-        if m is None or int(m.group(1)) == 0:
-            raise MeshError(empty_message(path))
+        if m is not None and int(m.group(1)) > 0:
+            return
+    if ext not in (".obj", ".ply"):
+        return
+    try:
+        load_mesh(path)
+    except MeshError as e:
+        if str(e) == empty_message(path):
+            raise
