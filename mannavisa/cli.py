@@ -8,11 +8,12 @@ import sys
 import time
 from pathlib import Path
 
+from manna.mesh.load import check_not_empty
 from network.host.transport import InprocTransport, MPITransport
 from visa import paramset
 
 from . import progress
-from .config import dump_config, keys_markdown, keys_table, load_config
+from .config import BUILTIN_MESHES, dump_config, keys_markdown, keys_table, load_config
 from .errors import INPUT_ERRORS, ConfigError, UserError, describe_error, user_message
 from .launch import (STATUS_ENV, clean_partial, launch, precompile, record_done, record_error, record_pid,
                      report_progress, set_orphan_cleanup, under_mpi)
@@ -28,12 +29,13 @@ from .studies.bandwidth import base_config, bandwidth_study, check_points, knee,
 from .studies.bandwidth import summary as sweep_summary
 from .studies.paper import format_table, paper_rows
 from .studies.sensitivity import format_summary, sensitivity_study
-from .system.checkpoint import DEFAULT_EVERY, DIR_NAME as CHECKPOINT_DIR
-from .system.checkpoint import Checkpointer, RunFinished, default_every, make_record, resume_point
+from .system.checkpoint import DEFAULT_EVERY, DIR_NAME as CHECKPOINT_DIR, listing as ck_listing
+from .system.checkpoint import (OPTIONS, Checkpointer, RunFinished, default_every, make_record, remove_all,
+                                resume_hint, resume_line, resume_point)
 from .system.driver import render
 from .system.frames import frame_files, frame_warnings, write_animations
 from .system.run import run
-from .system.trace import Trace, parse_frames
+from .system.trace import GZIP_EVENTS, Trace, parse_frames
 
 
 def _common(p: argparse.ArgumentParser, out_required: bool = True):
@@ -43,8 +45,12 @@ def _common(p: argparse.ArgumentParser, out_required: bool = True):
                    help="output directory (created if missing)" + ("" if out_required else "; with --resume: DIR"))
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="SECTION.KEY=VALUE",
                    help="override a config key (repeatable; `mannavisa keys` lists them)")
-    p.add_argument("--frames", type=int, default=1, help="frames to render (default 1)")
+    p.add_argument("--frames", type=int, default=1, help="frames to render (default %(default)s)")
     p.add_argument("--force", action="store_true", help="overwrite an existing run in --out")
+
+
+def _action(p: argparse.ArgumentParser, dest: str) -> argparse.Action:
+    return next(a for a in p._actions if a.dest == dest)
 
 
 def _animate(p: argparse.ArgumentParser):
@@ -55,7 +61,8 @@ def _animate(p: argparse.ArgumentParser):
 
 def _trace_opts(p: argparse.ArgumentParser):
     p.add_argument("--trace", action="store_true",
-                   help="write the virtual timeline to DIR/trace.json (Chrome trace format: Perfetto, chrome://tracing)")
+                   help="write the virtual timeline to DIR/trace.json (Chrome trace format: Perfetto, "
+                        f"chrome://tracing); above {GZIP_EVENTS:,} events gzip-compressed, DIR/trace.json.gz")
     p.add_argument("--trace-frames", metavar="A:B", default=None,
                    help="trace frames A to B-1 only (implies --trace)")
 
@@ -67,6 +74,9 @@ def _trace_of(args):
     return Trace(parse_frames(args.trace_frames, args.frames),
                  {"config": Path(args.config).name if args.config else None})
 
+
+#: the --out of the run this process started (the interrupt message names it)
+_RUN_OUT: list = []
 
 #: what `mannavisa run` offers that a rank started by mpiexec cannot use
 NOT_UNDER_MPI = {
@@ -84,12 +94,15 @@ def run_options(p: argparse.ArgumentParser, worker: bool = False):
     _animate(p)
     _trace_opts(p)
     p.set_defaults(frames=None)       # 1, or with --resume the run's own
+    _action(p, "frames").help = "frames to render (default 1; with --resume: the run's own)"
     p.add_argument("--checkpoint-every", type=int, default=None, metavar="N",
                    help=f"write a checkpoint into DIR/{CHECKPOINT_DIR}/ every N frames (default: "
                         f"{DEFAULT_EVERY} for runs longer than {DEFAULT_EVERY} frames; 0: none)")
     p.add_argument("--resume", default=None, metavar="DIR",
-                   help="continue the run in DIR from its newest checkpoint (config, frames and --set "
-                        "from DIR; any process count)")
+                   help="continue the run in DIR from its newest checkpoint (config, frames, --set, "
+                        "--animate, --trace, --trace-frames and --keep-checkpoints from DIR; any process count)")
+    p.add_argument("--keep-checkpoints", action="store_true",
+                   help=f"keep DIR/{CHECKPOINT_DIR}/ when the run finishes (default: a finished run removes it)")
     g = p.add_argument_group("ignored under mpiexec (each gets one warning line)") if worker else p
     helps = ({k: f"ignored: {v}" for k, v in NOT_UNDER_MPI.items()} if worker else
              {"np": "OS processes (default: channels + 1); under mpiexec: mpiexec's -n",
@@ -136,6 +149,8 @@ def build_parser() -> argparse.ArgumentParser:
     r = ssub.add_parser("bandwidth", help="throughput sweep of any config key(s): results.csv + chart")
     _common(r)
     r.set_defaults(frames=2)   # frame 0 sends no RM: system.rm_every_frame needs 2
+    _action(r, "frames").help = ("frames each point renders (default %(default)s: frame 0 sends no "
+                                 "reflectance maps, so system.rm_every_frame needs a second)")
     r.add_argument("--sweep", action="append", default=[], required=True, metavar="SECTION.KEY=V1,V2,...",
                    help="values of a config key (once or twice; the second gives one line per value); "
                         "every value is checked before any point runs")
@@ -187,7 +202,8 @@ def _say(kind: str, lines) -> None:
 
 
 def _files(out) -> list[str]:
-    return sorted(p.name for p in Path(out).iterdir() if p.is_file() and p.suffix in (".png", ".json", ".toml"))
+    return sorted(p.name for p in Path(out).iterdir()
+                  if p.is_file() and (p.suffix in (".png", ".json", ".toml") or p.name.endswith(".json.gz")))
 
 
 def _write_outputs(out, stats: dict, cfg: dict, frames_end: float | None = None) -> None:
@@ -255,7 +271,13 @@ def _checkpoints(cfg, args, notes, resume=None) -> Checkpointer:
             rec["every"] = args.checkpoint_every
         return Checkpointer(args.out, rec, resume)
     every = default_every(args.frames) if args.checkpoint_every is None else args.checkpoint_every
-    return Checkpointer(args.out, make_record(cfg, args.frames, every, args.config, args.overrides, notes))
+    return Checkpointer(args.out, make_record(cfg, args.frames, every, args.config, args.overrides, notes,
+                                              _options(args)))
+
+
+def _options(args) -> dict:
+    """The output options a resume takes from the run (checkpoint.OPTIONS)."""
+    return {k: getattr(args, k, v) for k, v in OPTIONS.items()}
 
 
 def _resumed(args):
@@ -275,6 +297,19 @@ def _resumed(args):
     if args.frames is not None and args.frames != rec["frames"]:
         raise UserError(f"--frames {args.frames}: the run in {d} has {rec['frames']} frames")
     args.out, args.config, args.overrides, args.frames = d, rec["config_file"], list(rec["overrides"]), rec["frames"]
+    # the output options are the run's own: --animate, --trace given again must agree
+    saved = rec["options"]
+    for k, v in saved.items():
+        given = getattr(args, k, OPTIONS[k])
+        if k == "keep_checkpoints":
+            setattr(args, k, bool(v or given))       # asking to keep them is always fine
+        elif given != OPTIONS[k] and given != v:
+            flag = "--" + k.replace("_", "-")
+            was = f"{flag} {v}" if v not in (True, False, None) else (flag if v else f"no {flag}")
+            raise UserError(f"{flag}: the run in {d} was started with {was}; --resume takes its options "
+                            "from it")
+        else:
+            setattr(args, k, v)
     return rec["config"], list(rec["notes"]), (path, body)
 
 
@@ -286,6 +321,7 @@ def _run_and_write(cfg, args, tp, notes=(), resume=None) -> int:
         # under the bundled launcher, which draws it; not under an mpiexec of one's own
         bar = report_progress if os.environ.get(STATUS_ENV) else not under_mpi()
     ck = _checkpoints(cfg, args, notes, resume)
+    ck.trace = trace
     stats, r = run(cfg, tp, frames=args.frames, out_dir=args.out, progress=bar, trace=trace,
                    checkpoints=ck)
     if tp.rank == 0:
@@ -298,6 +334,8 @@ def _run_and_write(cfg, args, tp, notes=(), resume=None) -> int:
         if trace is not None:
             trace.write(Path(args.out) / "trace.json")
         _write_outputs(args.out, stats, cfg, frames_end)
+        if not args.keep_checkpoints:       # the run is whole: nothing to resume from any more
+            remove_all(args.out)
     return 0
 
 
@@ -320,6 +358,7 @@ def cmd_run(args) -> int:
             return 0
         _checkpoints(cfg, args, notes, resume)
         clean_partial(args.out, frame_files(cfg))     # what a killed --embedded run left
+        _say("note", [resume_line(args.out, *resume)])
     else:
         if args.out is None:
             raise UserError("--out: required (or --resume DIR)")
@@ -329,10 +368,12 @@ def cmd_run(args) -> int:
         prepare_out(args.out, args.force)
     if args.embedded:
         _say("note", notes)
+        _RUN_OUT[:] = [args.out]
         return _run_and_write(cfg, args, InprocTransport(), notes, resume)
     np_ = args.np if args.np is not None else int(cfg["system"]["channels"]) + 1
     if np_ < 1:
         raise UserError(f"--np: must be at least 1, got {np_}")
+    _check_meshes(cfg)           # a bad or empty mesh: one line here, not a rank's error
     if resume is not None:
         wargs = ["--resume", args.out]
     else:
@@ -347,6 +388,9 @@ def cmd_run(args) -> int:
         wargs.append("--trace")
     if args.trace_frames is not None:
         wargs += ["--trace-frames", args.trace_frames]
+    if args.keep_checkpoints:
+        wargs.append("--keep-checkpoints")
+    _RUN_OUT[:] = [args.out]
     rc = 1
     compiled = precompile(cfg)                   # once, here, before any rank starts
     bar = progress.FrameProgress(args.frames) if progress.wanted(args.frames) else None
@@ -357,7 +401,19 @@ def cmd_run(args) -> int:
             bar.close()
         if rc != 0:              # failed or interrupted: no temporary file, no half frame
             clean_partial(args.out, frame_files(cfg))
+    if rc != 0 and ck_listing(Path(args.out) / CHECKPOINT_DIR):
+        # resumable: say how (a failure without a checkpoint keeps its one error line)
+        print(f"mannavisa: the run in {args.out} did not finish: {resume_hint(args.out)}", file=sys.stderr)
     return rc
+
+
+def _check_meshes(cfg) -> None:
+    """A scene mesh file without triangles: its one line here, exit 2,
+    rather than a rank's error (a quick scan: manna.mesh.load)."""
+    sc = cfg["scene"]
+    for m in [o["mesh"] for o in sc["objects"]] or [sc["mesh"]]:
+        if m not in BUILTIN_MESHES:
+            check_not_empty(m)
 
 
 def _ignored(args, size: int) -> list[str]:
@@ -419,7 +475,7 @@ def cmd_run_worker(args) -> int:
             return 0
         if tp.rank == 0:
             _say("warning", _ignored(args, tp.size))
-            _say("note", notes)
+            _say("note", notes + ([resume_line(args.out, *resume)] if resume is not None else []))
     try:
         if launched and args.resume is not None:
             cfg, notes, resume = _resumed(args)
@@ -542,7 +598,32 @@ def cmd_study_validate(args) -> int:
     return 0
 
 
+#: the exit status of a command whose output pipe closed (`mannavisa keys | head -1`): as
+#: a command-line tool that SIGPIPE ended (128 + 13), without Python's traceback
+EXIT_PIPE = 141
+
+
 def main(argv=None) -> int:
+    """The command line: the command's status; a closed output pipe ends
+    it quietly with EXIT_PIPE."""
+    try:
+        try:
+            return _main(argv)
+        finally:                 # (argparse's --help and --version too, which exit)
+            sys.stdout.flush()   # a pipe closed early fails here, not at exit
+    except BrokenPipeError:
+        # what is still buffered cannot go anywhere: point stdout at
+        # /dev/null so the interpreter's flush at exit does not complain
+        try:
+            null = os.open(os.devnull, os.O_WRONLY)
+            os.dup2(null, sys.stdout.fileno())
+            os.close(null)
+        except (OSError, ValueError):
+            pass
+        return EXIT_PIPE
+
+
+def _main(argv=None) -> int:
     progress.announce_compiles()
     ap = build_parser()
     args = ap.parse_args(argv)
@@ -571,7 +652,8 @@ def main(argv=None) -> int:
         print(f"mannavisa: error: {user_message(e)}", file=sys.stderr)
         return getattr(e, "exit_code", UserError.exit_code)
     except KeyboardInterrupt:
-        print("mannavisa: interrupted", file=sys.stderr)
+        hint = f": {resume_hint(_RUN_OUT[0])}" if _RUN_OUT else ""
+        print(f"mannavisa: interrupted{hint}", file=sys.stderr)
         return 130
     return 1
 

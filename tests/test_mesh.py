@@ -1,6 +1,7 @@
 """Mesh loading (OBJ, PLY: manna.mesh) and procedural built-in scenes."""
 from __future__ import annotations
 
+import hashlib
 import struct
 import time
 from pathlib import Path
@@ -13,12 +14,14 @@ from manna.camera import look_at, perspective
 from manna.errors import MannaError, MeshError
 from manna.mesh import shapes
 from manna.mesh.load import load_mesh
+from manna.mesh.obj import load_obj
+from manna.mesh.ply import load_ply
 from manna.mesh.mesh import Mesh, vertex_normals
 from manna.mesh.shapes import (BUILTIN_SCENES, make_builtin, make_builtin_fixed,
                                mean_visible_area)
+from meshdata import DATA, MESHES, mesh_file
 from mannavisa.errors import INPUT_ERRORS, UserError, user_message
 
-MESH_DIR = Path(__file__).resolve().parents[2] / "shared" / "data" / "meshes"
 
 
 def write(tmp_path, name, text):
@@ -174,9 +177,14 @@ def test_file_normals_normalised_and_zero_replaced(tmp_path):
 
 
 def test_vertices_without_faces_give_empty_mesh(tmp_path):
-    m = load_mesh(write(tmp_path, "nf.obj", SQUARE_V))
+    """The OBJ reader makes an empty mesh of a file without faces; loading
+    it as a scene's mesh is an input error naming the file."""
+    m = load_obj(write(tmp_path, "nf.obj", SQUARE_V))
     assert m.n_faces == 0 and m.n_vertices == 0 and m.faces.shape == (0, 3)
-    assert load_mesh(write(tmp_path, "blank.obj", "")).n_faces == 0
+    assert load_obj(write(tmp_path, "blank.obj", "")).n_faces == 0
+    for name in ("nf.obj", "blank.obj"):
+        with pytest.raises(MeshError, match=f"{name}: no triangles"):
+            load_mesh(tmp_path / name)
 
 
 # --- PLY ------------------------------------------------------------------
@@ -293,14 +301,35 @@ def test_ply_crlf_header(tmp_path, fmt):
     np.testing.assert_array_equal(load_mesh(p).positions, PLY_V)
 
 
+def test_quick_empty_check_agrees_with_the_loader(tmp_path):
+    """check_not_empty (the launcher's scan) refuses what load_mesh finds
+    empty, with the same line, and passes the test meshes."""
+    from manna.mesh.load import check_not_empty
+    for name in MESHES:
+        check_not_empty(mesh_file(name))
+    cases = {"nf.obj": SQUARE_V, "blank.obj": "", "pts.ply": ply_bytes("ascii", PLY_V, [], extras=False),
+             "pts2.ply": ply_bytes("binary_little_endian", PLY_V, [], extras=False)}
+    for name, data in cases.items():
+        p = tmp_path / name
+        p.write_bytes(data if isinstance(data, bytes) else data.encode())
+        with pytest.raises(MeshError) as a:
+            load_mesh(p)
+        with pytest.raises(MeshError) as b:
+            check_not_empty(p)
+        assert str(a.value) == str(b.value)
+
+
 def test_ply_no_faces_is_empty(tmp_path):
     p = tmp_path / "pts.ply"
     p.write_bytes(ply_bytes("ascii", PLY_V, [], extras=False))
-    assert load_mesh(p).n_faces == 0
+    assert load_ply(p).n_faces == 0
     q = tmp_path / "novert.ply"
     q.write_bytes(b"ply\nformat binary_little_endian 1.0\nelement vertex 0\n"
                   b"property float x\nproperty float y\nproperty float z\nend_header\n")
-    assert load_mesh(q).n_faces == 0
+    assert load_ply(q).n_faces == 0
+    for f in (p, q):
+        with pytest.raises(MeshError, match=f"{f.name}: no triangles"):
+            load_mesh(f)
 
 
 # --- errors ---------------------------------------------------------------
@@ -487,17 +516,18 @@ def test_transformed():
     assert e.n_faces == 0 and e.name == "e"
 
 
-# --- shared test meshes ---------------------------------------------------
+# --- the public test meshes (tests/data/) ------------------------------------
 
-@pytest.mark.skipif(not MESH_DIR.is_dir(), reason="shared test meshes not present")
-@pytest.mark.parametrize("name,faces,verts", [
-    ("stanford-bunny", 69451, 35947), ("teapot", 6320, 3644),
-    ("spot", 5856, 2930), ("suzanne", 968, None),
-])
-def test_shared_meshes(name, faces, verts):
-    path = MESH_DIR / f"{name}.obj"
-    if not path.exists():
-        pytest.skip(f"{path.name} absent")
+@pytest.mark.parametrize("name", sorted(MESHES))
+def test_test_meshes(name):
+    """Each test mesh is in the repository, as tests/data/README.md lists
+    it (SHA-256 of the OBJ text), and loads to its counts."""
+    path = mesh_file(name)
+    readme = (DATA / "README.md").read_text()
+    assert f"{hashlib.sha256(path.read_bytes()).hexdigest()}  {name}" in readme
+    for f in DATA.iterdir():
+        assert f.stat().st_size < 1 << 20, f"{f.name}: a test file of 1 MB or more"
+    faces, verts = MESHES[name]
     # (its load time is a benchmark's business: at a load of 11 on the two
     # cores a 1 s bound here failed the bunny at 1.16 s)
     m = load_mesh(path)
@@ -507,7 +537,7 @@ def test_shared_meshes(name, faces, verts):
     assert m.faces.min() >= 0 and m.faces.max() < m.n_vertices
     assert np.isfinite(m.positions).all()
     np.testing.assert_allclose(np.linalg.norm(m.normals, axis=1), 1.0)
-    if name == "stanford-bunny":
+    if name == "stanford-bunny.obj":
         assert 0.15 < np.ptp(m.positions[:, 1]) < 0.16
 
 

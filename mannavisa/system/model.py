@@ -36,7 +36,7 @@ from visa.node import VisaNode
 from visa.state import copy_into
 
 from ..errors import ConfigError
-from ..stats import bottleneck
+from ..stats import TRIANGLE_KEYS, bottleneck
 from .frames import RunScene
 from .records import (Delivery, FrameRecord, LinkMessages, NodeFinish, Schedule, UnitResult, local_items,
                       payload_table)
@@ -103,6 +103,7 @@ class SystemModel:
         self.setup_busy = np.zeros(n_vis)         # dedicated setup processors
         self.compose_bytes, self.compose_busy = {}, {}   # depth compositing links: name -> bytes, s
         self.view_sets = 0                        # parameter sets MANNA made, each view once
+        self.triangles = [[0] * len(TRIANGLE_KEYS) for _ in self.views]   # per view: stats.TRIANGLE_KEYS
         self.manna_busy = np.zeros(self.n_nodes)
         self.per_frame = []
         self.wire_bytes = self.psets = self.pset_bytes = 0
@@ -186,7 +187,8 @@ class SystemModel:
         payloads are node.streams and the table's rm_maps) and NodeFinish."""
         fs = self.scene.state(f)
         t = node.frame_table(f, fs.chans, fs.models, rm_jobs.get(node.id, ()), self.units)
-        return t, NodeFinish(node.id, node.finish, [int(st["parameter_sets"]) for st in node.stats])
+        return t, NodeFinish(node.id, node.finish, [int(st["parameter_sets"]) for st in node.stats],
+                             [[int(st.get(x, 0)) for x in TRIANGLE_KEYS] for st in node.stats])
 
     def network_frame(self, f: int, msgs: LinkMessages, finish: list) -> Schedule:
         """The network role: every link message of the frame through the
@@ -329,6 +331,9 @@ class SystemModel:
         n_psets = int(msgs.count[is_pset].sum())
         self.psets += n_psets
         self.view_sets += sum(sum(n.view_sets) for n in finish)
+        for n in finish:                          # where each view's triangles went
+            for v, c in enumerate(n.triangles):
+                self.triangles[v] = [a + x for a, x in zip(self.triangles[v], c)]
         self.pset_bytes += int(msgs.nbytes[is_pset].sum())
         self.wire_bytes += int(msgs.wire_bytes.sum())
         # the frame's own utilisations and bottleneck (stats() gives the run's)
@@ -410,7 +415,7 @@ class SystemModel:
                 "visa_stall": self.visa_stall, "manna_busy": self.manna_busy,
                 "per_frame": self.per_frame, "wire_bytes": int(self.wire_bytes),
                 "psets": int(self.psets), "pset_bytes": int(self.pset_bytes),
-                "view_sets": int(self.view_sets), "setup_busy": self.setup_busy,
+                "view_sets": int(self.view_sets), "triangles": self.triangles, "setup_busy": self.setup_busy,
                 "compose_bytes": dict(self.compose_bytes), "compose_busy": dict(self.compose_busy)}
 
     def restore(self, s: dict, visas: dict) -> None:
@@ -432,7 +437,7 @@ class SystemModel:
         self.startup_loads = dict(enumerate(int(x) for x in loads))
         self.startup_rm_entries = s["startup_rm_entries"]
         for k in ("frame_times", "link_bytes", "link_busy", "per_frame", "wire_bytes", "psets",
-                  "pset_bytes", "view_sets", "compose_bytes", "compose_busy"):
+                  "pset_bytes", "view_sets", "triangles", "compose_bytes", "compose_busy"):
             setattr(self, k, s[k])
         for k in ("visa_busy", "visa_stall", "manna_busy", "setup_busy"):
             copy_into(getattr(self, k), s[k], k)
@@ -465,6 +470,8 @@ class SystemModel:
         return {
             "frames": len(self.frame_times),
             "virtual_time_s": self.frame_times,
+            "triangles": {ch.name: dict(zip(TRIANGLE_KEYS, (int(n) for n in self.triangles[v])))
+                          for v, ch in enumerate(self.views)},
             "polygons_per_s": self.view_sets / total if total > 0 else 0.0,
             "parameter_sets": int(self.psets),
             "parameter_set_bytes": rs,

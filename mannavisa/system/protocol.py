@@ -21,7 +21,7 @@ from simtime import HORIZON_TICKS, S_PER_TICK as TICK
 from visa.node import TIMELINE_COLUMNS, TL_DRAIN
 
 from ..errors import user_message
-from ..stats import CHANNEL_KEYS
+from ..stats import CHANNEL_KEYS, TRIANGLE_KEYS
 from .records import (MESSAGE_COLUMNS, DepthPart, LinkMessages, NodeFinish, PsetStream, Schedule,
                       UnitResult, split_records as _split)
 
@@ -235,7 +235,7 @@ def encode_descriptors(rank: int, msgs: "LinkMessages", finish: list) -> bytes:
     return encode_envelope("descriptors", rank, {
         "rows": wire.pack_array(msgs.table()), "ready": wire.pack_array(np.asarray(msgs.ready_s, np.float64)),
         "manna": [[n.node, n.finish_s] for n in finish],
-        "view_sets": [[n.node, n.view_sets] for n in finish]})
+        "view_sets": [[n.node, n.view_sets, n.triangles] for n in finish]})
 
 
 def decode_descriptors(data: bytes, r: int, n_nodes: int, n_units: int, n_views: int):
@@ -262,12 +262,17 @@ def decode_descriptors(data: bytes, r: int, n_nodes: int, n_units: int, n_views:
                and math.isfinite(m[1]) and m[1] >= 0 for m in manna):
         raise _bad(who, "bad MANNA node finish times")
     if not (isinstance(view_sets, list) and all(
-            isinstance(x, list) and len(x) == 2 and type(x[0]) is int and 0 <= x[0] < n_nodes
+            isinstance(x, list) and len(x) == 3 and type(x[0]) is int and 0 <= x[0] < n_nodes
             and isinstance(x[1], list) and len(x[1]) == n_views
-            and all(type(n) is int and 0 <= n < (1 << 40) for n in x[1]) for x in view_sets)):
+            and all(type(n) is int and 0 <= n < (1 << 40) for n in x[1])
+            and isinstance(x[2], list) and len(x[2]) == n_views
+            and all(isinstance(c, list) and len(c) == len(TRIANGLE_KEYS)
+                    and all(type(n) is int and 0 <= n < (1 << 40) for n in c) for c in x[2])
+            for x in view_sets)):
         raise _bad(who, "bad parameter-set counts per view")
-    sets = {x[0]: x[1] for x in view_sets}
-    finish = [NodeFinish(m[0], m[1], sets.get(m[0], [0] * n_views)) for m in manna]
+    sets = {x[0]: (x[1], x[2]) for x in view_sets}
+    zero = ([0] * n_views, [[0] * len(TRIANGLE_KEYS) for _ in range(n_views)])
+    finish = [NodeFinish(m[0], m[1], *sets.get(m[0], zero)) for m in manna]
     return LinkMessages.from_table(rows, ready), finish
 
 

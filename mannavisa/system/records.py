@@ -68,10 +68,12 @@ class LinkMessages:
 @dataclass
 class NodeFinish:
     """A MANNA node's frame: when its compute ended (virtual s from the
-    frame's start) and the parameter sets it made for each view."""
+    frame's start), the parameter sets it made for each view and where
+    each view's triangles went (culled, clipped, sent, ...)."""
     node: int
     finish_s: float
     view_sets: list
+    triangles: list = field(default_factory=list)   # per view: its counts of stats.TRIANGLE_KEYS
 
 
 @dataclass
