@@ -341,8 +341,8 @@ class Checkpointer:
                 try:
                     self.trace.restore(saved["events"])
                     # the run's own trace clock: where the next frame starts (ps), the links seen
-                    run._t_ps = int(saved["t_ps"])
-                    run._links_seen = set(saved["links_seen"])
+                    run.model._t_ps = int(saved["t_ps"])
+                    run.model._links_seen = set(saved["links_seen"])
                 except (KeyError, TypeError, ValueError) as e:
                     raise CheckpointError(f"{path}: the saved trace does not fit this run "
                                           f"({type(e).__name__}: {e})") from None
@@ -364,8 +364,8 @@ class Checkpointer:
         record = {**self.record, "roles": {k: len(v) for k, v in state["roles"].items()}}
         trace = None
         if self.trace is not None:
-            trace = _plain({"events": self.trace.state(), "t_ps": int(run._t_ps),
-                            "links_seen": sorted(run._links_seen)})
+            trace = _plain({"events": self.trace.state(), "t_ps": int(run.model._t_ps),
+                            "links_seen": sorted(run.model._links_seen)})
         body = {"format": FORMAT_VERSION, "frame": f + 1, "config_sha256": self.sha,
                 "record": _plain(record), "trace": trace, **state}
         n = write(self.ckdir / file_name(f + 1), body)
