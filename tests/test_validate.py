@@ -184,4 +184,5 @@ def test_shifts_report_what_the_calibration_taught():
     keep = np.array([i >= 6 for i in range(1, 11)])
     sh = V.shifts(samples, keep, ["a.y", "a.x"])
     assert sh[0]["key"] == "a.x" and sh[0]["prior_median"] == 5.5 and sh[0]["kept_median"] == 8.0
+    assert sh[0]["shift"] == pytest.approx(0.25)          # 8 sits at the 75 % of 1..10
     assert sh[1] == {"key": "a.y", "prior_median": 5.0, "kept_median": 5.0, "shift": 0.0}

@@ -156,7 +156,9 @@ def _satisfies(kind: str, f: float, paper: float) -> bool:
 
 def shifts(samples: list[dict], keep, keys) -> list[dict]:
     """What the calibration taught: per constant, its median over the kept
-    samples against its median over all, largest relative shift first."""
+    samples against its median over all; shift: where the kept median sits
+    among all the samples, as a quantile less 0.5 (scale-free, so that a
+    clock and a FIFO depth compare), largest first."""
     out = []
     for k in keys:
         allv = np.array([float(s[k]) for s in samples])
@@ -164,8 +166,8 @@ def shifts(samples: list[dict], keep, keys) -> list[dict]:
         if not kept.size:
             continue
         a, b = float(np.median(allv)), float(np.median(kept))
-        rel = (b / a - 1) if a else (0.0 if b == a else math.inf)
-        out.append({"key": k, "prior_median": a, "kept_median": b, "shift": rel})
+        q = float(np.mean(allv < b) + 0.5 * np.mean(allv == b))
+        out.append({"key": k, "prior_median": a, "kept_median": b, "shift": q - 0.5})
     out.sort(key=lambda d: -abs(d["shift"]))
     return out
 
