@@ -27,6 +27,8 @@ from .studies import constants as consts
 from .studies.bandwidth import base_config, bandwidth_study, check_points, knee, parse_sweep, sweep_points
 from .studies.bandwidth import summary as sweep_summary
 from .studies.paper import format_table, paper_rows
+from .docgen import write_validation
+from .studies import validate as V
 from .studies.sensitivity import format_summary, sensitivity_study
 from .system.checkpoint import DEFAULT_EVERY, DIR_NAME as CHECKPOINT_DIR
 from .system.checkpoint import Checkpointer, RunFinished, default_every, make_record, resume_point
@@ -513,12 +515,10 @@ def cmd_study_sensitivity(args) -> int:
 
 def cmd_study_validate(args) -> int:
     """mannavisa study validate [--json] [--samples N] [--tolerance T] [--seed S]."""
-    from .studies import validate as V
     s = V.validate_study(samples=args.samples, tolerance=args.tolerance, seed=args.seed, jobs=args.jobs,
                          priors=args.priors, progress=sys.stderr.isatty())
     print(json.dumps(s, indent=2) if args.json else V.format_text(s))
     if args.write_docs:
-        from .docgen import write_validation
         write_validation(s)
     return 0
 

@@ -11,7 +11,7 @@ from __future__ import annotations
 import json
 
 from ..config import model_constants as _model_constants
-from .assumptions import rows as _assumption_rows
+from .assumptions import DISPLAYS, rows as _assumption_rows
 
 GROUPS = ("rendering processor", "shader", "Z-filter", "frame buffer", "MANNA", "network",
           "setup processor", "compositing", "test set-up")
@@ -28,7 +28,6 @@ def prior_text(r: dict) -> str:
     if p in ("triangular", "log-triangular") and r.get("mode") is not None:
         p += f", peak {fmt(r['mode'], r['unit'])}"
     if p == "levels":
-        from .assumptions import DISPLAYS
         lv = r["levels"]
         name = (lambda v: DISPLAYS.get(int(v), fmt(v, r["unit"]))) if r["unit"] == "pixels" else \
             (lambda v: fmt(float(f"{v:.3g}"), r["unit"]))

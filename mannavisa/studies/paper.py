@@ -20,6 +20,7 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
+from manna.costmodel import MannaCost
 from manna.node import RM_HEADER, RM_WORD
 from network.host.transport import InprocTransport
 from network.model.topology import Topology
@@ -32,6 +33,7 @@ from ..config import load_config
 from ..system.driver import FrameDriver
 from ..system.run import run
 from . import bands
+from .assumptions import ASSUMPTIONS
 
 # --- the paper's figures (the only numbers typed in) -------------------------
 #: every figure the paper states that a row of the table compares with:
@@ -420,8 +422,6 @@ class VisaPoints:
 def rm_update(values: dict) -> dict:
     """One node's RM update (manna.costmodel: 32,400 entries, one light,
     both CPUs) and its share of a frame time (study.frame_time)."""
-    from manna.costmodel import MannaCost
-    from .assumptions import ASSUMPTIONS
     cfg = _cfg(None, [f"{k}={v!r}" for k, v in values.items() if k.startswith("manna.")])
     t = MannaCost(cfg).rm_seconds(PAPER_RM_ENTRIES, 1)
     ft = values.get("study.frame_time", ASSUMPTIONS["study.frame_time"].value)
