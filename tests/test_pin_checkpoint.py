@@ -138,11 +138,16 @@ def test_stare_away_resumed_at_every_frame(away, tmp_path, capsys, k):
                                                (5, 2, [2, 4])])
 def test_checkpoints_of_a_run_and_its_interval(tmp_path, frames, every, kept):
     """A checkpoint after every `every`-th frame, none after the last
-    (nothing is left to resume), the newest two kept."""
+    (nothing is left to resume), the newest two kept (--keep-checkpoints:
+    a finished run removes them otherwise)."""
     d = tmp_path / "run"
-    assert cli.main(args(d, frames, every)) == 0
+    assert cli.main(args(d, frames, every, "--keep-checkpoints")) == 0
     assert names(d) == [ck.file_name(f) for f in kept]
     assert ck.listing(d / "checkpoints") == [(f, d / "checkpoints" / ck.file_name(f)) for f in kept]
+    # without it the finished run leaves none
+    e = tmp_path / "plain"
+    assert cli.main(args(e, frames, every)) == 0
+    assert ck.listing(e / "checkpoints") == []
 
 
 @pytest.mark.parametrize("frames,every,stop", [(6, 3, 4), (6, 3, 5), (7, 3, 6), (5, 2, 4)])
