@@ -900,17 +900,25 @@ def texture_rows(cfg: dict, frames: int = 1, flip: bool = False) -> list[dict]:
             ms.append(mt.compare(ref, fr.image, cov & ph.coverage, fr.coverage, flip=flip))
             ops.append(fr.stats["ops"] + texture_ops(interp, filt, fr.stats["pixels_written"],
                                                      fr.stats["parameter_sets"]))
-        mm = _mean_metrics(ms)
-        st = [f.stats for f in run.frames]
-        rows.append({
-            "method": "texture", "knob": f"{interp} {filt}",
+        rows.append(_extra_row("texture", f"{interp} {filt}", ms, ops, run))
+    return _mark_pareto(rows)
+
+
+def _extra_row(method: str, knob: str, ms: list, ops: list, run) -> dict:
+    """A texture or bump row: the frames' mean metrics and costs."""
+    mm = _mean_metrics(ms)
+    st = [f.stats for f in run.frames]
+    return {"method": method, "knob": knob,
             "psnr_db": mm["psnr"], "flip": mm["flip"], "displacement_px": mm["displacement"],
-            "psnr_box4_db": math.nan,
-            "hw_ops_per_frame": float(np.mean(ops)),
+            "psnr_box4_db": math.nan, "hw_ops_per_frame": float(np.mean(ops)),
             "link_bytes_per_frame": float(np.mean([s["link_bytes"] for s in st])),
             "wall_s_per_frame": float(np.mean([f.wall_s for f in run.frames])),
             "parameter_sets": float(np.mean([s["parameter_sets"] for s in st])),
-            "pixels": float(np.mean([s["pixels_generated"] for s in st]))})
+            "pixels": float(np.mean([s["pixels_generated"] for s in st]))}
+
+
+def _mark_pareto(rows: list) -> list:
+    """Each row's place on the front of error against hardware ops and against wall time."""
     err = [-r["psnr_db"] for r in rows]
     for key, col in (("hw_ops_per_frame", "pareto_hw"), ("wall_s_per_frame", "pareto_wall")):
         for r, f in zip(rows, pareto([r[key] for r in rows], err)):
@@ -999,18 +1007,5 @@ def bump_rows(cfg: dict, frames: int = 1, flip: bool = False) -> list[dict]:
             ops = [fr.stats["ops"] + (fr.stats["pixels_written"] * BUMP_PIXEL_OPS
                                       + fr.stats["parameter_sets"] * TEXTURE_COST[("perspective", "polygon")]
                                       if knob == "bump" else 0) for fr in run.frames]
-            mm = _mean_metrics(ms)
-            st = [f.stats for f in run.frames]
-            rows.append({
-                "method": "bump", "knob": f"reflectance-map {knob}",
-                "psnr_db": mm["psnr"], "flip": mm["flip"], "displacement_px": mm["displacement"],
-                "psnr_box4_db": math.nan, "hw_ops_per_frame": float(np.mean(ops)),
-                "link_bytes_per_frame": float(np.mean([s["link_bytes"] for s in st])),
-                "wall_s_per_frame": float(np.mean([f.wall_s for f in run.frames])),
-                "parameter_sets": float(np.mean([s["parameter_sets"] for s in st])),
-                "pixels": float(np.mean([s["pixels_generated"] for s in st]))})
-    err = [-r["psnr_db"] for r in rows]
-    for key, col in (("hw_ops_per_frame", "pareto_hw"), ("wall_s_per_frame", "pareto_wall")):
-        for r, f in zip(rows, pareto([r[key] for r in rows], err)):
-            r[col] = bool(f)
-    return rows
+            rows.append(_extra_row("bump", f"reflectance-map {knob}", ms, ops, run))
+    return _mark_pareto(rows)
