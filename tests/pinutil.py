@@ -19,6 +19,8 @@ from pathlib import Path
 import numpy as np
 
 import runutil as U
+from visa import fixedpoint as fx
+from visa import paramset as ps
 from mannavisa import cli
 
 CAMERA = ("camera.fit='off'", "camera.eye=[0,0,1]", "camera.target=[0,0,0]", "camera.up=[0,1,0]",
@@ -158,3 +160,19 @@ def strip(quads: int, x0=4.0, x1=60.0, y0=20.0, y1=28.0, z=0.0):
         a, b, c, d = 2 * q, 2 * q + 2, 2 * q + 3, 2 * q + 1
         faces += [(a, b, c), (a, c, d)]
     return verts, faces
+
+
+def rect_pset(x0, y0, x1, y1, z=1000):
+    """One parameter set: the rectangle [x0, x1) x [y0, y1) (vertical edges,
+    n1 = its rows), Gouraud, constant z."""
+    one = fx.X_ONE
+    f = {k: np.zeros(1, np.int64) for k in ps.FIELDS}
+    for k in ("n", "dndx", "dndy"):
+        f[k] = np.zeros((1, 3), np.int64)
+    f["ctrl"][0] = 1 | ps.ZTEST_BIT | ps.ZWRITE_BIT | ps.RGBWRITE_BIT
+    f["y0"][0], f["n1"][0] = y0, y1 - y0
+    f["xl"][0], f["xr"][0] = x0 * one + one // 2, x1 * one + one // 2
+    f["xm"][0] = f["xl"][0]
+    f["xref"][0] = x0
+    f["z"][0] = z << fx.Z_FRAC_BITS
+    return f

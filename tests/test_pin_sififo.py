@@ -20,7 +20,7 @@ import numpy as np
 import pytest
 
 from mannavisa.config import load_config
-from visa import fixedpoint as fx
+from pinutil import rect_pset
 from visa import paramset as ps
 from visa.node import TL_DRAIN, TL_FCM_INIT, TL_RM_LOAD, TL_TRIANGLES, VisaNode
 
@@ -34,25 +34,10 @@ def cfg(depth):
                               f"visa.si_fifo_depth={depth}"])
 
 
-def rect(x0, y0, x1, y1, z=1000):
-    """One parameter set: the rectangle [x0, x1) x [y0, y1), constant z."""
-    one = fx.X_ONE
-    f = {k: np.zeros(1, np.int64) for k in ps.FIELDS}
-    for k in ("n", "dndx", "dndy"):
-        f[k] = np.zeros((1, 3), np.int64)
-    f["ctrl"][0] = 1 | ps.ZTEST_BIT | ps.ZWRITE_BIT | ps.RGBWRITE_BIT
-    f["y0"][0], f["n1"][0] = y0, y1 - y0
-    f["xl"][0], f["xr"][0] = x0 * one + one // 2, x1 * one + one // 2
-    f["xm"][0] = f["xl"][0]
-    f["xref"][0] = x0
-    f["z"][0] = z << fx.Z_FRAC_BITS
-    return f
-
-
 def stream():
     """A 64 x 8 rectangle (64-pixel spans: the PCC is the slower unit),
     then a one-pixel column of 64 rows (the SI is)."""
-    a, b = rect(0, 0, 64, 8), rect(70, 8, 71, 72)
+    a, b = rect_pset(0, 0, 64, 8), rect_pset(70, 8, 71, 72)
     return {"fields": {k: np.concatenate([a[k], b[k]]) for k in ps.FIELDS}, "side": None, "n": 2}
 
 

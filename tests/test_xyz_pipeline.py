@@ -11,8 +11,8 @@ import pytest
 from conftest import Scene, small_cfg
 from mannavisa.studies import paper as PT
 from mannavisa.system.driver import FrameDriver
+from pinutil import rect_pset
 from test_reference import run_both
-from visa import fixedpoint as fx
 from visa import paramset as ps
 from visa.reference import ReferenceVisa
 from visa.renderer import VisaRenderer
@@ -20,20 +20,6 @@ from visa.renderer import VisaRenderer
 NS = 1000   # ps
 
 
-def rect(x0, y0, x1, y1, z=1000):
-    """One parameter set: the rectangle [x0, x1) x [y0, y1) (vertical edges,
-    n1 = its rows), Gouraud, constant z."""
-    one = fx.X_ONE
-    f = {k: np.zeros(1, np.int64) for k in ps.FIELDS}
-    for k in ("n", "dndx", "dndy"):
-        f[k] = np.zeros((1, 3), np.int64)
-    f["ctrl"][0] = 1 | ps.ZTEST_BIT | ps.ZWRITE_BIT | ps.RGBWRITE_BIT
-    f["y0"][0], f["n1"][0] = y0, y1 - y0
-    f["xl"][0], f["xr"][0] = x0 * one + one // 2, x1 * one + one // 2
-    f["xm"][0] = f["xl"][0]
-    f["xref"][0] = x0
-    f["z"][0] = z << fx.Z_FRAC_BITS
-    return f
 
 
 def cat(*fs):
@@ -56,7 +42,7 @@ def test_fifo_lets_the_si_run_ahead_exactly(cls, depth, expect_ns):
     cfg = small_cfg(*NO_STALL, f"visa.si_fifo_depth={depth}", width=80, height=80)
     r = cls(cfg)
     r.begin_frame()
-    dt = r.render(None, fields=cat(rect(0, 0, 64, 8), rect(70, 8, 71, 72)))
+    dt = r.render(None, fields=cat(rect_pset(0, 0, 64, 8), rect_pset(70, 8, 71, 72)))
     assert dt == expect_ns * NS
     st = r.end_frame()
     assert st["pixels_written"] == 64 * 8 + 64 and st["scanlines"] == 72
@@ -68,7 +54,7 @@ def test_si_free_is_the_pixel_clock():
     cfg = small_cfg(*NO_STALL, "visa.si_clocks_per_scanline=0", width=80, height=80)
     r = VisaRenderer(cfg)
     r.begin_frame()
-    assert r.render(None, fields=cat(rect(0, 0, 64, 8), rect(70, 8, 71, 72))) == (20 + 576 * 20) * NS
+    assert r.render(None, fields=cat(rect_pset(0, 0, 64, 8), rect_pset(70, 8, 71, 72))) == (20 + 576 * 20) * NS
 
 
 @pytest.mark.parametrize("sets", [
@@ -110,7 +96,7 @@ def test_rgb_pipeline_drains_once_per_frame():
         r = VisaRenderer(cfg)
         for _ in range(2):
             r.begin_frame()
-            r.render(None, fields=rect(2, 2, 30, 20))
+            r.render(None, fields=rect_pset(2, 2, 30, 20))
             st = r.end_frame()
         ends[stages] = r.t
     assert ends[20] - ends[0] == 2 * 20 * 20 * NS
