@@ -15,8 +15,8 @@ from visa import paramset
 from . import progress
 from .config import BUILTIN_MESHES, dump_config, keys_markdown, keys_table, load_config
 from .errors import INPUT_ERRORS, ConfigError, UserError, describe_error, user_message
-from .launch import (STATUS_ENV, clean_partial, launch, precompile, record_done, record_error, record_pid,
-                     report_progress, set_orphan_cleanup, under_mpi)
+from .launch import (STATUS_ENV, clean_partial, launch, peer_lost, precompile, record_done, record_error,
+                     record_pid, report_progress, set_orphan_cleanup, under_mpi)
 from .output import write_json, write_text
 from .provenance import version_line
 from .report import write_report
@@ -494,7 +494,9 @@ def cmd_run_worker(args) -> int:
     except BaseException as e:   # one line naming the rank, then end the whole job
         what = describe_error(e)
         msg = f"rank {tp.rank}: {what}"
-        record_error(tp.rank, msg)
+        # an MPI error in a survivor is how a peer's loss shows: wait a moment for it
+        mpi = type(e).__module__.startswith("mpi4py")
+        record_error(tp.rank, msg, after_loss=launched and peer_lost(tp.rank, 1.0 if mpi else 0.0))
         if not launched:
             print(f"mannavisa: error: {msg}", file=sys.stderr, flush=True)
         tp.abort(1)

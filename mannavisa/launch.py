@@ -230,8 +230,10 @@ def launch(worker_args: list[str], np_: int, timeout: float | None = None, progr
     known = {**spawned, **pids_at_loss}
     rc = proc.returncode if proc.returncode is not None else 1
     err = _first_error(status)
+    after = _first_error(status, "after")     # errors that followed a lost peer
     erred = {int(p.stem[4:]): p.stat().st_mtime for p in Path(status).glob("rank*.err")}
-    silent = [c for c in closed if c[0] not in erred]
+    spoke = set(erred) | {int(p.stem[4:]) for p in Path(status).glob("rank*.after")}
+    silent = [c for c in closed if c[0] not in spoke]
     deaths = ([closed_at.get(silent[0], 0.0)] if silent else []) + [k[0] for k in killed[:1]]
     if deaths and erred and min(deaths) < min(erred.values()):
         err = None      # a rank died without a word before any error: that is the cause
@@ -243,10 +245,17 @@ def launch(worker_args: list[str], np_: int, timeout: float | None = None, progr
         _, r, sig = killed[0]
         lost = (r, known.get(r, -1))
         signals["sig"] = sig
+        # mpiexec's status is that of the rank it saw end first, which may be
+        # a survivor's abort (1): the job ends with the lost rank's signal, as
+        # mpiexec's own status says when the killed rank is seen first
+        rc = sig
     elif silent:
         lost = silent[0]
     elif closed:
         lost = closed[0]
+    elif after:         # no loss on record after all: the error is all there is
+        print(f"mannavisa: error: {after}", file=sys.stderr)
+        return rc or 1
     if lost is not None or rc != 0:
         if lost is not None and lost[0] >= 0:
             r, pid = lost
@@ -369,8 +378,8 @@ def _killed(status: str) -> list[tuple[float, int, int]]:
     return sorted(out)
 
 
-def _first_error(status: str) -> str | None:
-    errs = sorted(Path(status).glob("rank*.err"), key=lambda p: int(p.stem[4:]))
+def _first_error(status: str, kind: str = "err") -> str | None:
+    errs = sorted(Path(status).glob(f"rank*.{kind}"), key=lambda p: int(p.stem[4:]))
     for p in errs:
         t = p.read_text().strip()
         if t:
@@ -456,7 +465,30 @@ def report_progress(done: int, virtual_s: float, wall_s: float):
             pass
 
 
-def record_error(rank: int, msg: str):
+def record_error(rank: int, msg: str, after_loss: bool = False):
+    """after_loss: the error came after another rank was lost (a collective
+    failing on the dead peer); the launcher then names the lost rank, not
+    this error, whatever order their evidence reached it in."""
     d = os.environ.get(STATUS_ENV)
     if d:
-        Path(d, f"rank{rank}.err").write_text(msg)
+        Path(d, f"rank{rank}.{'after' if after_loss else 'err'}").write_text(msg)
+
+
+def peer_lost(rank: int, wait_s: float = 0.0) -> bool:
+    """Worker side, on an error: has another rank of this job died without
+    saying done? An MPI error is what a survivor sees when its peer is
+    killed, so for one the caller waits up to wait_s for the peer's death to
+    show (the kernel closes a killed process's sockets a moment before it
+    becomes a zombie); the wait ends as soon as it shows."""
+    d = os.environ.get(STATUS_ENV)
+    if not d:
+        return False
+    t_end = time.monotonic() + wait_s
+    while True:
+        pids = {**_pids(d, "spawn"), **_pids(d)}
+        if any(r != rank and not _alive(p) and not Path(d, f"rank{r}.done").exists()
+               for r, p in pids.items()):
+            return True
+        if time.monotonic() >= t_end:
+            return False
+        time.sleep(0.01)

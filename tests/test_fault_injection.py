@@ -531,6 +531,42 @@ time.sleep(30)
     assert re.match(r"mannavisa: error: rank 2 \(pid \d+\) killed", err), err
 
 
+def test_survivor_error_recorded_before_the_loss_shows_still_names_the_lost_rank(tmp_path, monkeypatch, capsys):
+    """The race CI once lost: rank 2 is SIGKILLed and rank 0's collective
+    fails at once, but on a loaded machine rank 0's error file can be
+    stamped before the launcher sees rank 2's socket close or its shell's
+    exit file. Rank 0's error follows a dead peer, so it says so, and the
+    launcher names rank 2 whatever the stamps' order (set into the past here)."""
+    rc, err = _launch_scripted(tmp_path, monkeypatch, capsys, """
+if rank == 2:
+    everyone_started()
+    os.kill(os.getpid(), signal.SIGKILL)
+if rank == 0:
+    everyone_started()
+    lost = launch.peer_lost(0, wait_s=60.0)       # returns once rank 2 is dead
+    launch.record_error(0, "rank 0: Exception: See the MPI_ERROR field in MPI_Status for the error code",
+                        after_loss=lost)
+    p = status("rank0.after" if lost else "rank0.err")
+    os.utime(p, (time.time() - 100, time.time() - 100))
+    raise SystemExit(1)
+time.sleep(30)
+""")
+    assert rc != 0
+    assert re.match(r"mannavisa: error: rank 2 \(pid \d+\) killed", err), err
+
+
+def test_survivor_error_without_a_lost_peer_is_the_one_shown(tmp_path, monkeypatch, capsys):
+    """Control: no rank died, so peer_lost says no and rank 0's error is shown."""
+    rc, err = _launch_scripted(tmp_path, monkeypatch, capsys, """
+if rank == 0:
+    everyone_started()
+    launch.record_error(0, "rank 0: ValueError: bad thing", after_loss=launch.peer_lost(0, wait_s=0.2))
+    raise SystemExit(1)
+time.sleep(30)
+""")
+    assert rc == 1 and err == "mannavisa: error: rank 0: ValueError: bad thing\n", (rc, err)
+
+
 def test_rank_killed_after_done_is_the_one_named(tmp_path, monkeypatch, capsys):
     rc, err = _launch_scripted(tmp_path, monkeypatch, capsys, """
 if rank == 2:
