@@ -25,12 +25,14 @@ from pathlib import Path
 
 from tqdm import tqdm
 
+from manna import pipeline
 from network.host.transport import InprocTransport
 
 from .errors import UserError
 from .output import abandon_writes
 from .progress import (COMPILED_ENV, NOTICE, START_ENV, TERMINAL_ENV, compile_finished, compile_lock,
-                       compile_seconds, kernels_stamp, notice_said, process_start, terminal)
+                       compile_seconds, kernels_stamp, lock_wait_seconds, notice_said, process_start,
+                       quiet_compiles, terminal)
 from .rundir import CHECKPOINTS
 from .system.run import run
 
@@ -75,29 +77,65 @@ def precompile(cfg: dict) -> float:
     frame, rendered in-process and thrown away), so that the ranks only
     load them from the cache.  Skipped (0 s) when this machine already did
     so for these sources and this kind of config (progress.kernels_stamp); returns
-    the seconds spent.  Whatever the ranks still miss they compile under
-    compile_lock, once."""
+    the seconds spent compiling.  Whatever the ranks still miss they
+    compile under compile_lock, once.
+
+    Both cores: a forked helper renders the same frame with MANNA's plain
+    numpy reference (manna.pipeline.FAST off), so it reaches the network
+    and VISA kernels at once and compiles them while this process compiles
+    MANNA's; each kernel's lock makes the later of the two load what the
+    other compiled.  The helper only compiles: its frame is thrown away,
+    and whatever it fails at, this process compiles itself."""
     stamp = kernels_stamp(cfg)
     if stamp.exists():
         return 0.0
-    before = compile_seconds()
+    before, waited, helper_wait = compile_seconds(), lock_wait_seconds(), 0.0
     # the frame is only a vehicle for the compiles: no injected fault
     # (tests) strikes it, and an error in it (a mesh that does not load)
     # is left to the ranks, which report it as a run's error
     hidden = {k: os.environ.pop(k) for k in ("MANNAVISA_FAULT", "MANNAVISA_FAULT_STAMP") if k in os.environ}
     try:
-        with compile_lock():
+        with compile_lock("precompile"):
             if not stamp.exists():          # another launcher did it meanwhile
-                run(cfg, InprocTransport(), frames=1, out_dir=None)
+                helper = _fork_reference_frame(cfg)
+                try:
+                    run(cfg, InprocTransport(), frames=1, out_dir=None)
+                finally:
+                    if helper:
+                        t0 = time.perf_counter()
+                        os.waitpid(helper, 0)
+                        helper_wait = time.perf_counter() - t0
                 stamp.write_text(f"{time.time()!r}\n")
     except Exception:                   # noqa: BLE001 - see above
         pass
     finally:
         os.environ.update(hidden)
     compile_finished()
-    # numba's compiles only: loading kernels and the thrown-away frame are
-    # start-up (the summary's remainder)
-    return compile_seconds() - before
+    # numba's compiles, and the waits for the helper's: loading kernels and
+    # the thrown-away frame are start-up (the summary's remainder)
+    return compile_seconds() - before + lock_wait_seconds() - waited + helper_wait
+
+
+def _fork_reference_frame(cfg: dict) -> int:
+    """precompile's helper: a child that renders the frame with MANNA's
+    numpy reference, quietly, and exits; its pid (0: none)."""
+    if threading.active_count() > 1:    # fork only a single-threaded process
+        return 0
+    sys.stdout.flush()
+    sys.stderr.flush()
+    pid = os.fork()
+    if pid:
+        return pid
+    try:                                # the child: nothing it does is seen
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, 1)
+        os.dup2(devnull, 2)
+        quiet_compiles()
+        pipeline.FAST = False
+        run(cfg, InprocTransport(), frames=1, out_dir=None)
+    except BaseException:               # noqa: BLE001 - the parent compiles what is left
+        pass
+    os._exit(0)
 
 
 def launch(worker_args: list[str], np_: int, timeout: float | None = None, progress=None,

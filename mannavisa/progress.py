@@ -211,39 +211,62 @@ def _cache_key() -> str:
     return f"{root}|{ncfg.CACHE_DIR or ''}"
 
 
-def _lock_path() -> Path:
-    h = hashlib.sha1(_cache_key().encode()).hexdigest()[:16]
+def _lock_path(key: str = "") -> Path:
+    h = hashlib.sha1(f"{_cache_key()}|{key}".encode()).hexdigest()[:16]
     return Path(tempfile.gettempdir()) / f"mannavisa-compile-{os.getuid()}-{h}.lock"
 
 
 _HELD = threading.local()
 _PROCESS_LOCK = threading.RLock()
+_WAITED = [0.0]         # seconds spent waiting for another process's compile
 
 
 @contextmanager
-def compile_lock():
-    """Exclusive, machine-wide per numba cache: held while this process
-    compiles or loads a kernel (reentrant within the process)."""
-    depth = getattr(_HELD, "depth", 0)
-    if depth:
-        _HELD.depth = depth + 1
+def compile_lock(key: str = ""):
+    """Exclusive, machine-wide per numba cache and key: held while this
+    process compiles or loads the kernel `key` (its module and name), so
+    two processes never compile one kernel twice, while different kernels
+    compile side by side (launch.precompile uses both cores).  Reentrant
+    within the process.  A kernel's compile takes its callees' locks
+    inside its own; the call graph has no cycle, so neither have the
+    locks.  The seconds spent waiting for the lock, outside this process's
+    own compiles, are another process compiling: lock_wait_seconds()."""
+    held = getattr(_HELD, "keys", None)
+    if held is None:
+        held = _HELD.keys = {}
+    if held.get(key):
+        held[key] += 1
         try:
             yield
         finally:
-            _HELD.depth -= 1
+            held[key] -= 1
         return
     with _PROCESS_LOCK:
-        fd = os.open(_lock_path(), os.O_RDWR | os.O_CREAT, 0o600)
+        fd = os.open(_lock_path(key), os.O_RDWR | os.O_CREAT, 0o600)
         try:
+            t0 = time.perf_counter()
             fcntl.flock(fd, fcntl.LOCK_EX)
-            _HELD.depth = 1
+            if not (_NOTICES and _NOTICES[0].depth):        # not inside a compile of ours
+                _WAITED[0] += time.perf_counter() - t0
+            held[key] = 1
             try:
                 yield
             finally:
-                _HELD.depth = 0
+                held[key] = 0
                 fcntl.flock(fd, fcntl.LOCK_UN)
         finally:
             os.close(fd)
+
+
+def lock_wait_seconds() -> float:
+    """Seconds this process has waited on a kernel's compile lock."""
+    return _WAITED[0]
+
+
+def quiet_compiles():
+    """This process (launch.precompile's helper) shows no compile notice."""
+    for n in _NOTICES:
+        n.said = True
 
 
 _PATCHED: list = []
@@ -252,18 +275,20 @@ _PATCHED: list = []
 def serialize_compiles():
     """Make numba's Dispatcher.compile (a cache load, or a compile on a
     miss: numba looks in the cache first) of this package's kernels hold
-    compile_lock: two processes that need the same kernel compile it once,
-    the second loads what the first wrote.  Called once per process."""
+    compile_lock for that kernel: two processes that need the same kernel
+    compile it once, the second loads what the first wrote.  Called once
+    per process."""
     if _PATCHED:
         return
     from numba.core.dispatcher import Dispatcher
     orig = Dispatcher.compile
 
     def compile(self, sig):
-        mod = getattr(getattr(self, "py_func", None), "__module__", "") or ""
+        fn = getattr(self, "py_func", None)
+        mod = getattr(fn, "__module__", "") or ""
         if mod.split(".")[0] not in _OURS:
             return orig(self, sig)
-        with compile_lock():
+        with compile_lock(f"{mod}.{getattr(fn, '__qualname__', '')}"):
             return orig(self, sig)
 
     compile.__wrapped__ = orig
