@@ -15,8 +15,9 @@ from visa import paramset
 from . import progress
 from .config import BUILTIN_MESHES, dump_config, keys_markdown, keys_table, load_config
 from .errors import INPUT_ERRORS, ConfigError, UserError, describe_error, user_message
-from .launch import (STATUS_ENV, clean_partial, launch, peer_lost, precompile, record_done, record_error,
-                     record_pid, report_progress, set_orphan_cleanup, under_mpi)
+from .launch import (STATUS_ENV, clean_partial, compile_helper, end_compile_helper, launch, peer_lost,
+                     precompile, record_done, record_error, record_pid, report_progress, set_orphan_cleanup,
+                     under_mpi)
 from .output import write_json, write_text
 from .provenance import version_line
 from .report import write_report
@@ -371,7 +372,12 @@ def cmd_run(args) -> int:
     if args.embedded:
         _say("note", notes)
         _RUN_OUT[:] = [args.out]
-        return _run_and_write(cfg, args, InprocTransport(), notes, resume)
+        helper, rc = compile_helper(cfg), 1     # a first run compiles on both cores
+        try:
+            rc = _run_and_write(cfg, args, InprocTransport(), notes, resume)
+            return rc
+        finally:
+            end_compile_helper(helper, cfg if rc == 0 else None)
     np_ = args.np if args.np is not None else int(cfg["system"]["channels"]) + 1
     if np_ < 1:
         raise UserError(f"--np: must be at least 1, got {np_}")

@@ -10,6 +10,7 @@ exits non-zero; the job's process group is killed so nothing is left.
 """
 from __future__ import annotations
 
+import ctypes
 import os
 import re
 import select
@@ -31,7 +32,7 @@ from network.host.transport import InprocTransport
 from .errors import UserError
 from .output import abandon_writes
 from .progress import (COMPILED_ENV, NOTICE, START_ENV, TERMINAL_ENV, compile_finished, compile_lock,
-                       compile_seconds, kernels_stamp, lock_wait_seconds, notice_said, process_start,
+                       compile_seconds, count_lock_waits, kernels_stamp, notice_said, process_start,
                        quiet_compiles, terminal)
 from .rundir import CHECKPOINTS
 from .system.run import run
@@ -75,36 +76,27 @@ def precompile(cfg: dict) -> float:
     """Before a distributed run's ranks start: compile, in this process,
     every kernel the run's first frame calls (the config's own first
     frame, rendered in-process and thrown away), so that the ranks only
-    load them from the cache.  Skipped (0 s) when this machine already did
-    so for these sources and this kind of config (progress.kernels_stamp); returns
-    the seconds spent compiling.  Whatever the ranks still miss they
-    compile under compile_lock, once.
-
-    Both cores: a forked helper renders the same frame with MANNA's plain
-    numpy reference (manna.pipeline.FAST off), so it reaches the network
-    and VISA kernels at once and compiles them while this process compiles
-    MANNA's; each kernel's lock makes the later of the two load what the
-    other compiled.  The helper only compiles: its frame is thrown away,
-    and whatever it fails at, this process compiles itself."""
+    load them from the cache; on both cores (compile_helper).  Skipped
+    (0 s) when this machine already did so for these sources and this
+    kind of config (progress.kernels_stamp); returns the seconds spent
+    compiling.  Whatever the ranks still miss they compile under
+    compile_lock, once."""
     stamp = kernels_stamp(cfg)
     if stamp.exists():
         return 0.0
-    before, waited, helper_wait = compile_seconds(), lock_wait_seconds(), 0.0
+    before = compile_seconds()
     # the frame is only a vehicle for the compiles: no injected fault
     # (tests) strikes it, and an error in it (a mesh that does not load)
     # is left to the ranks, which report it as a run's error
-    hidden = {k: os.environ.pop(k) for k in ("MANNAVISA_FAULT", "MANNAVISA_FAULT_STAMP") if k in os.environ}
+    hidden = {k: os.environ.pop(k) for k in FAULT_ENV if k in os.environ}
     try:
         with compile_lock("precompile"):
             if not stamp.exists():          # another launcher did it meanwhile
-                helper = _fork_reference_frame(cfg)
+                helper = compile_helper(cfg)
                 try:
                     run(cfg, InprocTransport(), frames=1, out_dir=None)
                 finally:
-                    if helper:
-                        t0 = time.perf_counter()
-                        os.waitpid(helper, 0)
-                        helper_wait = time.perf_counter() - t0
+                    end_compile_helper(helper)
                 stamp.write_text(f"{time.time()!r}\n")
     except Exception:                   # noqa: BLE001 - see above
         pass
@@ -113,29 +105,72 @@ def precompile(cfg: dict) -> float:
     compile_finished()
     # numba's compiles, and the waits for the helper's: loading kernels and
     # the thrown-away frame are start-up (the summary's remainder)
-    return compile_seconds() - before + lock_wait_seconds() - waited + helper_wait
+    return compile_seconds() - before
 
 
-def _fork_reference_frame(cfg: dict) -> int:
-    """precompile's helper: a child that renders the frame with MANNA's
-    numpy reference, quietly, and exits; its pid (0: none)."""
-    if threading.active_count() > 1:    # fork only a single-threaded process
+FAULT_ENV = ("MANNAVISA_FAULT", "MANNAVISA_FAULT_STAMP")
+
+
+def compile_helper(cfg: dict) -> int:
+    """A first run's second core: fork a child that renders the config's
+    first frame with MANNA's plain numpy reference (manna.pipeline.FAST
+    off), so it reaches the network and VISA kernels at once and compiles
+    them while this process compiles MANNA's; each kernel's lock
+    (progress.compile_lock) makes the later of the two load what the
+    other compiled.  The child only compiles: its frame is thrown away,
+    nothing it does is seen, it dies with this process, and whatever it
+    fails at this process compiles itself.  Forks only when this machine
+    has not compiled this kind of config (kernels_stamp) and this process
+    has one thread; returns the child's pid (0: none)."""
+    if kernels_stamp(cfg).exists() or threading.active_count() > 1 or not hasattr(os, "fork"):
         return 0
     sys.stdout.flush()
     sys.stderr.flush()
+    parent = os.getpid()
     pid = os.fork()
     if pid:
+        count_lock_waits(True)
         return pid
-    try:                                # the child: nothing it does is seen
+    try:
+        _die_with_parent()
+        if os.getppid() != parent:      # it ended before the line above
+            os._exit(0)
         devnull = os.open(os.devnull, os.O_WRONLY)
         os.dup2(devnull, 1)
         os.dup2(devnull, 2)
+        for k in FAULT_ENV:
+            os.environ.pop(k, None)
         quiet_compiles()
         pipeline.FAST = False
         run(cfg, InprocTransport(), frames=1, out_dir=None)
     except BaseException:               # noqa: BLE001 - the parent compiles what is left
         pass
     os._exit(0)
+
+
+def end_compile_helper(pid: int, done_cfg: dict | None = None):
+    """Wait for compile_helper's child; the wait counts as compile time.
+    done_cfg: a run of this config has finished, its kernels are compiled
+    (the stamp precompile and compile_helper look for)."""
+    if not pid:
+        return
+    t0 = time.perf_counter()
+    try:
+        os.waitpid(pid, 0)
+    except ChildProcessError:
+        pass
+    count_lock_waits(False, time.perf_counter() - t0)
+    if done_cfg is not None:
+        kernels_stamp(done_cfg).write_text(f"{time.time()!r}\n")
+
+
+def _die_with_parent():
+    """Linux: SIGKILL this process when its parent ends (PR_SET_PDEATHSIG),
+    so no helper outlives a killed command."""
+    try:
+        ctypes.CDLL(None).prctl(1, signal.SIGKILL, 0, 0, 0)
+    except (OSError, AttributeError):
+        pass
 
 
 def launch(worker_args: list[str], np_: int, timeout: float | None = None, progress=None,

@@ -188,8 +188,9 @@ def announce_compiles(stream=None) -> _CompileNotice:
 
 
 def compile_seconds() -> float:
-    """Seconds this process has spent compiling kernels (0 without the notice)."""
-    return _NOTICES[0].seconds() if _NOTICES else 0.0
+    """Seconds this process has spent compiling kernels, or waiting for its
+    compile helper's (0 without the notice)."""
+    return _NOTICES[0].seconds() + _WAITED[0] if _NOTICES else 0.0
 
 
 def notice_said() -> bool:
@@ -218,7 +219,8 @@ def _lock_path(key: str = "") -> Path:
 
 _HELD = threading.local()
 _PROCESS_LOCK = threading.RLock()
-_WAITED = [0.0]         # seconds spent waiting for another process's compile
+_WAITED = [0.0]         # seconds spent waiting for a helper's compile (count_lock_waits)
+_COUNT_WAITS = [False]
 
 
 @contextmanager
@@ -229,8 +231,10 @@ def compile_lock(key: str = ""):
     compile side by side (launch.precompile uses both cores).  Reentrant
     within the process.  A kernel's compile takes its callees' locks
     inside its own; the call graph has no cycle, so neither have the
-    locks.  The seconds spent waiting for the lock, outside this process's
-    own compiles, are another process compiling: lock_wait_seconds()."""
+    locks.  While a compile helper runs (count_lock_waits), the seconds
+    spent waiting for a lock, outside this process's own compiles, are the
+    helper compiling: compile_seconds() counts them.  (Elsewhere a wait is
+    another process loading a kernel: start-up.)"""
     held = getattr(_HELD, "keys", None)
     if held is None:
         held = _HELD.keys = {}
@@ -246,7 +250,7 @@ def compile_lock(key: str = ""):
         try:
             t0 = time.perf_counter()
             fcntl.flock(fd, fcntl.LOCK_EX)
-            if not (_NOTICES and _NOTICES[0].depth):        # not inside a compile of ours
+            if _COUNT_WAITS[0] and not (_NOTICES and _NOTICES[0].depth):   # not inside our own compile
                 _WAITED[0] += time.perf_counter() - t0
             held[key] = 1
             try:
@@ -258,9 +262,12 @@ def compile_lock(key: str = ""):
             os.close(fd)
 
 
-def lock_wait_seconds() -> float:
-    """Seconds this process has waited on a kernel's compile lock."""
-    return _WAITED[0]
+def count_lock_waits(on: bool, helper_wait_s: float = 0.0):
+    """A compile helper (launch.compile_helper) starts (on) or has ended:
+    waits for the kernels' locks meanwhile, and the helper_wait_s spent
+    waiting for the helper to end, count as compile time."""
+    _COUNT_WAITS[0] = on
+    _WAITED[0] += helper_wait_s
 
 
 def quiet_compiles():
