@@ -1,7 +1,7 @@
 """Hardening, part 2: fuzzing every input the emulator reads.
 
 Inputs: OBJ and PLY meshes (manna/mesh/), TOML configs and --set
-overrides (mannavisa/config.py), msgpack wire envelopes (network/host/wire.py,
+overrides (mannavisa/config/), msgpack wire envelopes (network/host/wire.py,
 mannavisa/system/protocol.py) and the envelopes the run driver exchanges between
 ranks (mannavisa/system/run.py).  Each generator below builds an input from a
 `random.Random` (structured: a valid input, then mutated at the level of
