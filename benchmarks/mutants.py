@@ -179,10 +179,10 @@ MUTANTS: list[Mutant] = [
     M("setup", "manna/fast/setup.py", "                cs += (v & 0xFFFF) + (v >> 16)",
       "                cs += v & 0xFFFF", "fast pack: checksum over the low halfwords only", SETUP),
     # ---- network arbitration
-    M("network", "network/model/links.py",
+    M("network", "network/model/arbiter.py",
       "            tail[p] = -1\n        waiting -= 1\n        ptr = p + 1 if p + 1 < nports else 0",
       "            tail[p] = -1\n        waiting -= 1\n        ptr = p", "numba round robin: the granted port keeps priority", NET),
-    M("network", "network/model/links.py", "    end = S + np.maximum.accumulate(arrive - (S - dur))",
+    M("network", "network/model/arbiter.py", "    end = S + np.maximum.accumulate(arrive - (S - dur))",
       "    end = S + np.maximum.accumulate(arrive - S)", "FIFO link: a message's own duration dropped", NET),
     M("network", "network/model/links.py", "            rr[L] = (p + 1) % n", "            rr[L] = p",
       "event solver: round-robin pointer not advanced", NET),

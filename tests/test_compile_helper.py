@@ -146,7 +146,7 @@ def test_first_embedded_run_compiles_each_kernel_once_on_two_processes(tmp_path)
     saved = {ln.split("/")[-1].split("-")[0] for ln in r.stdout.splitlines() if "data saved to" in ln}
     assert saved and all(k.split(".")[0] in ("setup", "transform", "cull") for k in saved), saved
     index = sorted(p.name.split("-")[0] for p in cache.rglob("*.nbi"))
-    assert "kernel.render_batch" in index and "links._round_robin_kernel" in index, index
+    assert "kernel.render_batch" in index and "arbiter._round_robin_kernel" in index, index
     assert len(index) == len(set(index)), index
     assert len(list(cache.rglob("kernel.render_batch-*.nbc"))) == 1
     warm = U.run_job("stereo", tmp_path / "warm", *U.SMALL, extra=["--embedded"], timeout=900)

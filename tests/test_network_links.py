@@ -434,9 +434,9 @@ def test_event_queue_run_until():
 
 @pytest.mark.parametrize("seed", range(6))
 def test_round_robin_fast_grants_what_the_reference_grants(seed):
-    """network.model.links.round_robin_fast (numba) against _round_robin, the
+    """network.model.arbiter.round_robin_fast (numba) against _round_robin, the
     plain reference: bursts, gaps, ties, idle ports."""
-    from network.model.links import _round_robin, round_robin_fast
+    from network.model.arbiter import _round_robin, round_robin_fast
     rng = np.random.default_rng(seed)
     n, nports = int(rng.integers(1, 400)), int(rng.integers(1, 17))
     at = np.sort(rng.choice([0, 5, 10**6], size=n) + rng.integers(0, 50, size=n) * int(rng.integers(1, 5000)))

@@ -122,7 +122,7 @@ def test_compile_notice_on_a_fresh_cache(tmp_path):
     assert rc == 0 and text.count(progress.NOTICE) == 1, text
     index = {p.name.split("-")[0] for p in cache.rglob("*.nbi")}
     assert "kernel.render_batch" in index and "transform.vertex_kernel" in index, index
-    assert "links._round_robin_kernel" not in index and "node._batch_chain" not in index, index
+    assert "arbiter._round_robin_kernel" not in index and "node._batch_chain" not in index, index
     env = U.loopback_env(NUMBA_CACHE_DIR=str(tmp_path / "numba-cache-2"))
     rc, text = U.run_pty(["run", U.config("mono"), "--out", str(tmp_path / "n"), "--np", "2",
                           *U.sets(*U.SMALL)], env=env, timeout=900)

@@ -46,11 +46,12 @@ from collections import deque
 from typing import Mapping
 
 import numpy as np
-from numba import njit
 
 from simtime import HORIZON_TICKS, S_PER_TICK
 
 from ..errors import NetworkConfigError
+from .arbiter import _fifo, round_robin_fast
+from .result import SimResult
 from .topology import Topology, split_link
 from .vtime import EventQueue
 
@@ -59,85 +60,6 @@ __all__ = ["NetworkModel", "SimResult"]
 TICK = S_PER_TICK  # seconds per tick (simtime: 1 ps)
 # Times are int64 ticks; a job whose messages could end past 2^62 ticks
 # (4.6e6 s at 1 ps) is refused before any cast, leaving 2x headroom for sums.
-
-
-class SimResult:
-    """Outcome of ``NetworkModel.simulate``; times in seconds unless *_ticks."""
-
-    def __init__(self, tick, msg_ids, delivery_ticks, ready_ticks, link_names,
-                 intervals, link_bytes, method, log, grants=None):
-        self.tick = tick
-        self.method = method
-        self.log = log
-        self.msg_ids = msg_ids                  # input order
-        self.delivery_ticks = delivery_ticks    # input order
-        self.link_names = link_names
-        self._intervals = intervals             # name -> (starts, ends) ticks
-        self._grants = grants or {}             # name -> message index (input order) per grant
-        self.link_bytes = link_bytes
-        self.link_messages = {n: int(len(intervals[n][0])) for n in link_names}
-        self.start_ticks = int(ready_ticks.min()) if len(ready_ticks) else 0
-        self.end_ticks = int(delivery_ticks.max()) if len(delivery_ticks) else 0
-        self.link_busy_ticks = {n: int((e - s).sum()) for n, (s, e) in intervals.items()}
-        self._index = None
-
-    @property
-    def delivery(self) -> np.ndarray:
-        return self.delivery_ticks * self.tick
-
-    @property
-    def start_time(self) -> float:
-        return self.start_ticks * self.tick
-
-    @property
-    def end_time(self) -> float:
-        return self.end_ticks * self.tick
-
-    @property
-    def makespan(self) -> float:
-        """From the first ready time to the last delivery."""
-        return (self.end_ticks - self.start_ticks) * self.tick
-
-    @property
-    def link_busy(self) -> dict[str, float]:
-        return {n: b * self.tick for n, b in self.link_busy_ticks.items()}
-
-    @property
-    def utilisation(self) -> dict[str, float]:
-        span = self.end_ticks - self.start_ticks
-        if span <= 0:
-            return {n: 0.0 for n in self.link_names}
-        return {n: b / span for n, b in self.link_busy_ticks.items()}
-
-    def utilisation_window(self, t0: float, t1: float) -> dict[str, float]:
-        """Busy fraction of every directed link within [t0, t1] seconds."""
-        a, b = round(t0 / self.tick), round(t1 / self.tick)
-        if b <= a:
-            raise ValueError(f"empty window [{t0}, {t1}]")
-        out = {}
-        for n, (s, e) in self._intervals.items():
-            out[n] = float((np.clip(e, a, b) - np.clip(s, a, b)).sum()) / (b - a)
-        return out
-
-    def link_intervals(self, name: str) -> tuple[np.ndarray, np.ndarray]:
-        """(start, end) seconds of every message on a link, in grant order."""
-        s, e = self._intervals[name]
-        return s * self.tick, e * self.tick
-
-    def link_grants(self, name: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """(start, end) ticks and the message (index in input order) of
-        every grant of a link, in grant order."""
-        s, e = self._intervals[name]
-        return s, e, self._grants.get(name, np.zeros(0, dtype=np.int64))
-
-    def delivery_of(self, msg_id: int) -> float:
-        if self._index is None:
-            self._index = {int(m): i for i, m in enumerate(self.msg_ids.tolist())}
-        return int(self.delivery_ticks[self._index[msg_id]]) * self.tick
-
-    def busiest(self, k: int = 5) -> list[tuple[str, float]]:
-        u = self.utilisation
-        return sorted(u.items(), key=lambda kv: (-kv[1], kv[0]))[:k]
 
 
 class NetworkModel:
@@ -551,111 +473,3 @@ def _pair_ids(srcs, dsts, src_id=None, dst_id=None):
     num[by_first] = np.arange(len(cu), dtype=np.int64)
     pairs = [(srcs[i], dsts[i]) for i in first[by_first].tolist()]
     return num[inv.reshape(-1)], pairs
-
-
-def _fifo(arrive: np.ndarray, dur: np.ndarray) -> np.ndarray:
-    """Start times of a FIFO server: start_j = max(arrive_j, end_{j-1})."""
-    if len(arrive) == 0:
-        return arrive.astype(np.int64)
-    S = np.cumsum(dur)
-    end = S + np.maximum.accumulate(arrive - (S - dur))
-    return end - dur
-
-
-
-@njit(cache=True)
-def _round_robin_kernel(at, prt, dur, nports, starts, who):
-    """_round_robin on arrays: one FIFO per input port as a linked list
-    (head, tail, nxt) of arrival indices."""
-    n = at.shape[0]
-    head = np.full(nports, -1, np.int64)
-    tail = np.full(nports, -1, np.int64)
-    nxt = np.full(n, -1, np.int64)
-    f = at[0] if n else 0
-    i = 0
-    g = 0
-    waiting = 0
-    ptr = 0
-    while g < n:
-        if waiting:
-            t = f
-        else:
-            t = at[i]
-            if t < f:
-                t = f
-        while i < n and at[i] <= t:
-            q = prt[i]
-            if tail[q] < 0:
-                head[q] = i
-            else:
-                nxt[tail[q]] = i
-            tail[q] = i
-            i += 1
-            waiting += 1
-        p = ptr
-        while head[p] < 0:
-            p += 1
-            if p == nports:
-                p = 0
-        j = head[p]
-        head[p] = nxt[j]
-        if head[p] < 0:
-            tail[p] = -1
-        waiting -= 1
-        ptr = p + 1 if p + 1 < nports else 0
-        starts[g] = t
-        who[g] = j
-        f = t + dur[j]
-        g += 1
-
-
-
-
-def round_robin_fast(at: np.ndarray, prt: np.ndarray, dur: np.ndarray, nports: int):
-    """_round_robin in numba (the same grants): (start, arrival index) per
-    grant as int64 arrays."""
-    n = len(at)
-    starts = np.empty(n, np.int64)
-    who = np.empty(n, np.int64)
-    _round_robin_kernel(np.ascontiguousarray(at, np.int64), np.ascontiguousarray(prt, np.int64),
-           np.ascontiguousarray(dur, np.int64), int(nports), starts, who)
-    return starts, who
-
-
-def _round_robin(at: list, prt: list, dur: list, nports: int):
-    """One output link with round-robin arbitration over input ports.
-
-    ``at`` sorted arrivals.  Returns (start per grant, arrival index per
-    grant), both in grant order."""
-    n = len(at)
-    qs = [deque() for _ in range(nports)]
-    starts = [0] * n
-    who = [0] * n
-    f = at[0] if n else 0
-    i = g = waiting = ptr = 0
-    while g < n:
-        if waiting:
-            t = f
-        else:
-            t = at[i]
-            if t < f:
-                t = f
-        while i < n and at[i] <= t:
-            qs[prt[i]].append(i)
-            i += 1
-            waiting += 1
-        p = ptr
-        qp = qs[p]
-        while not qp:
-            p += 1
-            if p == nports:
-                p = 0
-            qp = qs[p]
-        j = qp.popleft()
-        waiting -= 1
-        ptr = p + 1 if p + 1 < nports else 0
-        starts[g] = t
-        who[g] = j
-        f = t + dur[j]
-        g += 1
-    return starts, who
