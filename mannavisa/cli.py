@@ -28,7 +28,7 @@ from .studies import bands
 from .studies import constants as consts
 from .studies.bandwidth import base_config, bandwidth_study, check_points, knee, parse_sweep, sweep_points
 from .studies.bandwidth import summary as sweep_summary
-from .studies.paper import format_table, paper_rows
+from .studies.paper_table import format_table, paper_rows
 from .docgen import write_validation
 from .studies import validate as V
 from .studies.sensitivity import format_summary, sensitivity_study

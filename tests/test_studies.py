@@ -15,6 +15,7 @@ import runutil as U
 from mannavisa import cli
 from mannavisa.studies import bandwidth as BW
 from mannavisa.studies import paper as PT
+from mannavisa.studies import paper_table as PTT
 from mannavisa.cli import main
 from mannavisa.config import load_config
 from mannavisa.errors import UserError
@@ -31,7 +32,7 @@ PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 def paper():
     """All rows, measured once by the same function `study paper` uses
     (~40 s: the two prediction bands take 14 VISA frames and 8 runs)."""
-    return {r["name"]: r for r in PT.paper_rows()}
+    return {r["name"]: r for r in PTT.paper_rows()}
 
 
 
@@ -171,7 +172,7 @@ def test_the_paper_column_takes_only_stated_figures():
     1.04 M for 2 VISA the paper never states) is refused, so are a paper
     row without a role, a calibration that names no constant, a prediction
     without its band and a role on a row without a paper value."""
-    r = PT._row("x", 2.0e6, "visa_max", "polygons/s", role="prediction", band=(1e6, 3e6))
+    r = PTT._row("x", 2.0e6, "visa_max", "polygons/s", role="prediction", band=(1e6, 3e6))
     assert r["paper"] == 2.4e6 and r["paper_source"] == "sec. 2, sec. 7" and r["band_lo"] == 1e6
     for kw in ({"paper": 1.04e6, "role": "prediction", "band": (1, 2)},
                {"paper": 2.4e6, "role": "prediction", "band": (1, 2)},
@@ -183,7 +184,7 @@ def test_the_paper_column_takes_only_stated_figures():
                {"paper": None, "role": "prediction", "band": (1, 2)}):
         kw = dict(kw)
         with pytest.raises(ValueError):
-            PT._row("x", 1.0, kw.pop("paper"), "polygons/s", **kw)
+            PTT._row("x", 1.0, kw.pop("paper"), "polygons/s", **kw)
 
 
 def test_paper_figures_are_what_docs_paper_states():
@@ -226,7 +227,7 @@ def test_paper_rows_shape_and_extra_rows(paper):
 
 
 def test_format_table_aligned(paper):
-    text = PT.format_table(list(paper.values()))
+    text = PTT.format_table(list(paper.values()))
     lines = text.splitlines()
     assert lines[0].startswith("figure") and set(lines[1]) <= {"-", " "}
     assert any("520 K" in line for line in lines)
