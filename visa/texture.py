@@ -58,7 +58,6 @@ RTYPE_TEXTURE = 0x15
 NO_TEXTURE = 0xFFFF
 WRAPS = ("repeat", "clamp")
 FILTERS = ("nearest", "bilinear")
-INTERPS = ("perspective", "affine")
 WRAP_REPEAT, WRAP_CLAMP = 0, 1
 FILTER_NEAREST, FILTER_BILINEAR = 0, 1
 CHECKER = "checker"

@@ -287,13 +287,3 @@ def overrides(point: dict, consts: list[Constant]) -> list[str]:
     return [t for k, v in point.items() for t in by[k].set_texts(v)]
 
 
-def sequential_band(consts: list[Constant], figure: str, evaluate) -> tuple:
-    """`figure`'s band over the constants' ranges, evaluated in this
-    process: evaluate(point) -> value for the baseline, the one-at-a-time
-    ends and the two corners they point to."""
-    rows = []
-    for kind, label, point in [baseline_point()] + oat_points(consts):
-        rows.append({"kind": kind, "label": label, figure: evaluate(point)})
-    for kind, label, point in corner_points(consts, rows, figure):
-        rows.append({"kind": kind, "label": label, figure: evaluate(point)})
-    return band(rows, figure)

@@ -18,9 +18,6 @@ from visa import paramset
 from ..output import atomic_write
 from .paper import PAPER_LINK_BANDWIDTH, PAPER_POLYGONS_PER_S, PAPER_VISA_MAX, fmt_rate
 
-RESOURCES = ("link", "visa", "manna", "frame-buffer")
-
-
 def _typed(text: str):
     """The value a --set text stands for (number, bool, ...), else the text."""
     try:

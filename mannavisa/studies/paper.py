@@ -62,10 +62,7 @@ PAPER_FIGURES = {
 PAPER_POLYGONS_PER_S = PAPER_FIGURES["polygons_per_s"][0]
 PAPER_PARAMSETS_PER_S = PAPER_FIGURES["paramsets_per_s"][0]
 PAPER_LINK_BANDWIDTH = 50e6         # bytes/s per direction (sec. 2)
-PAPER_PARAMSET_BYTES = 96           # 50e6 / 520e3
 PAPER_VISA_MAX = PAPER_FIGURES["visa_max"][0]      # polygons/s at 15 pixels per polygon
-PAPER_FB_PIXELS_PER_S = PAPER_FIGURES["fb_pixels_per_s"][0]
-PAPER_FCM_INIT_S = PAPER_FIGURES["fcm_init_ms"][0] * 1e-3
 PAPER_RM_ENTRIES = 180 * 180        # 32,400 (sec. 4)
 PAPER_S_SMALL, PAPER_S_LARGE = PAPER_FIGURES["rm_speedup_small"][0], PAPER_FIGURES["rm_speedup_large"][0]
 PAPER_CLUSTERS, PAPER_CROSSBARS = PAPER_FIGURES["clusters"][0], PAPER_FIGURES["crossbars"][0]
@@ -229,7 +226,6 @@ OUTPUTS = {1: "mono", 2: "stereo", 4: "look-around"}
 #: reaches the links from VISA).  study sensitivity sweeps every assumed
 #: constant against every figure.
 VISA_STAGE = "visa."
-LINK_STAGE = "system."
 
 
 def _run(cfg, frames, shade=True, mesh=None):

@@ -61,8 +61,6 @@ FIGURES = {
 SOURCE = {"visa_more_than_2m": "visa_max"}
 #: the released calibration: t_pixel's own prior (clocks 30..70 MHz)
 T_PIXEL = bands.Constant("visa.t_pixel", 20e-9, 1 / 70e6, 1 / 30e6, False, "log-uniform")
-T_PIXEL_WHY = ("released from its derivation so that the FCM figure can be held out: log-uniform over "
-               "the clocks 30..70 MHz (a TTL/ASIC pipeline of 1993)")
 DEFAULT_SAMPLES, DEFAULT_TOLERANCE = 1024, 0.2
 #: the run-based figures' scenes (the paper study's: configs/mono.toml with
 #: 14-px triangles for the 520 K, the default 15-px sphere for VISA alone,
