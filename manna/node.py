@@ -216,7 +216,7 @@ class MannaNode:
         n = self.n_faces
         nch = len(chans)
         cyc = np.zeros((n, nch))
-        outs, phases = [], []
+        outs, phases, counts_v = [], [], []
         c = self.cost
         tiled = {u.view for u in units if u.region is not None}
         # the set-up work per parameter set: MANNA's own setup, or (dedicated)
@@ -237,6 +237,7 @@ class MannaNode:
                     # it: charged to the first triangle of each 32-face block
                     cyc[a:a + pm.n_faces:BLOCK, ci] += bv * per_vertex
             outs.append(out)
+            counts_v.append(counts)
             phases.append(pset_phases(self.parts, self.scene, ch, counts))
         # triangle-major timeline: each triangle for every channel in turn
         ready = t + np.cumsum(cyc.reshape(-1)).reshape(n, nch) / c.rate if n else np.zeros((0, nch))
@@ -297,6 +298,9 @@ class MannaNode:
         self.busy += compute_end
         self.finish = compute_end
         self.stats = [o.stats for o in outs]
+        # each view's whole output and parameter sets per part (the lazy maps
+        # of a VISA-alone frame read their normals)
+        self.view_outs, self.view_counts = outs, counts_v
         return tab
 
     def _record_bytes(self, view_out, src: np.ndarray, cnt: np.ndarray, rs: int, ch) -> np.ndarray:

@@ -21,7 +21,7 @@ from .output import write_json, write_text
 from .provenance import version_line
 from .report import write_report
 from .rundir import prepare_out
-from .stats import RENDER, RUN, complete, render_stats, summary
+from .stats import RENDER, RUN, TRIANGLE_KEYS, complete, render_stats, summary
 from .studies.accuracy import run_study
 from .studies import bands
 from .studies import constants as consts
@@ -34,7 +34,7 @@ from .studies.sensitivity import format_summary, sensitivity_study
 from .system.checkpoint import DEFAULT_EVERY, DIR_NAME as CHECKPOINT_DIR, listing as ck_listing
 from .system.checkpoint import (OPTIONS, Checkpointer, RunFinished, default_every, make_record, remove_all,
                                 resume_hint, resume_line, resume_point)
-from .system.driver import render
+from .system.driver import render_model
 from .system.frames import frame_files, frame_warnings, write_animations
 from .system.run import run
 from .system.trace import GZIP_EVENTS, Trace, parse_frames
@@ -236,26 +236,24 @@ def _write_outputs(out, stats: dict, cfg: dict, frames_end: float | None = None)
 def cmd_render(args) -> int:
     notes: list = []
     cfg = _load(args, notes)
-    arch = [f"system.{k} = {cfg['system'][k]!r}" for k, plain in (("setup", "manna"),
-                                                                   ("decomposition", "channels"))
-            if cfg["system"][k] != plain]
-    if arch:
-        notes.append(f"{' and '.join(arch)} ignored: render times each view's VISA alone (no MANNA, "
-                     "network, setup processor or compositing); `mannavisa run` models them")
     out = prepare_out(args.out, args.force)
     _say("note", notes)
     trace = _trace_of(args)
     t0, c0 = time.perf_counter(), progress.compile_seconds()
-    drv, _, per_frame = render(cfg, args.frames, out, progress=sys.stderr.isatty(), trace=trace)
+    model, _, frames = render_model(cfg, args.frames, out, progress=sys.stderr.isatty(), trace=trace)
     wall = time.perf_counter() - t0 - (progress.compile_seconds() - c0)     # the compile apart
     frames_end = time.perf_counter()
     if args.animate:             # after the frames' wall time
-        write_animations(cfg, out, args.frames, drv.scene.names, len(drv.scene.names) == 1)
+        write_animations(cfg, out, args.frames, model.names, len(model.names) == 1)
+    per_frame = [fr["channels"] for fr in frames]
     ext = max((st.get("ext_record_bytes", 0) for fr in per_frame for st in fr.values()), default=0)
-    base = render_stats(cfg, drv.scene.names, per_frame, drv.mesh,
-                        paramset.record_size(cfg["visa"]["paramset_layout"]) + ext)
-    stats = complete(base, RENDER, cfg, drv.mesh, drv.scene.names, args.config, args.overrides, notes,
-                     frame_warnings(drv.scene, base["per_frame"]), wall, 1)
+    # each view's triangles: its unit's, or under tiles and depth the view's geometry
+    tri = None if model.decomposition == "channels" else \
+        {v: {k: sum(fr["triangles"][v][k] for fr in frames) for k in TRIANGLE_KEYS} for v in model.names}
+    base = render_stats(cfg, model.unames, per_frame, model.mesh,
+                        paramset.record_size(cfg["visa"]["paramset_layout"]) + ext, tri)
+    stats = complete(base, RENDER, cfg, model.mesh, model.unames, args.config, args.overrides, notes,
+                     frame_warnings(model.scene, base["per_frame"]), wall, 1)
     if trace is not None:
         trace.write(Path(out) / "trace.json")
     _write_outputs(out, stats, cfg, frames_end)

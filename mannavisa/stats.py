@@ -225,9 +225,11 @@ def bottleneck(cand: dict, visa: list[dict], work: bool) -> str:
 
 
 def render_stats(cfg: dict, names: list[str], per_channel_frames: list[dict], mesh,
-                 record_bytes: int) -> dict:
+                 record_bytes: int, triangles: dict | None = None) -> dict:
     """The stats of a single-process render: per_channel_frames is one
-    {channel: stats} per frame (system.driver)."""
+    {channel: stats} per frame (system.driver); triangles: {view: counts}
+    summed over the frames (default: each channel's own, a channel being a
+    view)."""
     per_frame, times = [], []
     busy = {n: 0.0 for n in names}
     stall = {n: 0.0 for n in names}
@@ -259,8 +261,8 @@ def render_stats(cfg: dict, names: list[str], per_channel_frames: list[dict], me
              "fb_stall": stall[n] / total if total else 0.0} for n in names]
     cand = {"link": None, "visa": max((v["busy"] for v in visa), default=0.0), "manna": None,
             "setup": None, "compositing": None}
-    tri = {n: {k: int(sum(fst[n].get(k, 0) for fst in per_channel_frames)) for k in TRIANGLE_KEYS}
-           for n in names}
+    tri = triangles if triangles is not None else \
+        {n: {k: int(sum(fst[n].get(k, 0) for fst in per_channel_frames)) for k in TRIANGLE_KEYS} for n in names}
     return {
         "frames": len(per_frame),
         "virtual_time_s": times,

@@ -20,11 +20,10 @@ from visa.shading import METHODS
 
 from ..output import write_png
 from .frames import RunScene, image_name
+from .model import VISA_ALONE, SystemModel
+from .alone import STAT_KEYS
 from .trace import trace_render_frame
 
-#: geometry stats every frame record starts with, in this order
-STAT_KEYS = ("triangles_in", "culled", "outside", "clipped", "nonfinite", "degenerate", "empty",
-             "saturated", "parameter_sets")
 
 
 @dataclass
@@ -160,33 +159,42 @@ class FrameDriver:
 
 
 def render(cfg: dict, frames: int = 1, out_dir=None, progress=False, trace=None):
-    """Render `frames` frames of every channel; returns (driver, images,
-    stats): images {channel: last image}, stats one {channel: stats} per
-    frame.  Files (when out_dir): frame%04d.png for one channel, else
-    frame%04d-<channel>.png.  trace: a system.trace.Trace to fill with the
-    traced frames."""
-    drv = FrameDriver(cfg)
+    """Render `frames` frames: the system model timed as the VISA alone
+    (model.VISA_ALONE: system/alone.py), honouring system.setup and
+    system.decomposition.  Returns (model, images, stats): images {view:
+    last image}, stats one {unit: stats} per frame (a unit is named as its
+    view under decomposition = channels, view.i otherwise).  Files (when
+    out_dir): frame%04d.png for one view, else frame%04d-<view>.png.
+    trace: a system.trace.Trace to fill with the traced frames."""
+    model, images, per_frame = render_model(cfg, frames, out_dir, progress, trace)
+    return model, images, [fr["channels"] for fr in per_frame]
+
+
+def render_model(cfg: dict, frames: int = 1, out_dir=None, progress=False, trace=None):
+    """render(), the per-frame records whole: (model, images, [{"channels":
+    {unit: stats}, "triangles": {view: counts}}])."""
+    model = SystemModel(cfg, frames=frames, timing=VISA_ALONE)
+    nodes = model.make_nodes()
+    visas = {c: model.make_visa(c) for c in range(len(model.units))}
     per_frame = []
     images = {}
     it = range(frames)
     if progress:
         it = tqdm(it, desc="render", unit="frame", leave=False)
-    one = len(drv.chans) == 1
+    one = len(model.names) == 1
     for f in it:
-        fst = {}
-        cfs = drv.frame(f)
-        for cf in cfs:
-            fst[cf.name] = cf.stats
-            images[cf.name] = cf.image
+        rec, res = model.frame(f, nodes, visas)
+        for name, img in rec.images.items():
+            images[name] = img
             if out_dir is not None:
-                write_png(Path(out_dir) / image_name(f, None if one else cf.name), cf.image)
+                write_png(Path(out_dir) / image_name(f, None if one else name), img)
         if trace is not None and trace.traced(f):
-            trace_render_frame(trace, f, [(cf.name, cf.clock_ps, cf.stats) for cf in cfs])
-        per_frame.append(fst)
-    return drv, images, per_frame
+            trace_render_frame(trace, f, [(model.unames[c], res[c].clock_ps, res[c].stats) for c in sorted(res)])
+        per_frame.append(rec.stats)
+    return model, images, per_frame
 
 
 def render_frames(cfg: dict, frames: int = 1, out_dir=None, progress=False):
     """render(), as (images, stats, mesh)."""
-    drv, images, per_frame = render(cfg, frames, out_dir, progress)
-    return images, per_frame, drv.mesh
+    model, images, per_frame = render(cfg, frames, out_dir, progress)
+    return images, per_frame, model.mesh

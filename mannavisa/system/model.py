@@ -33,10 +33,12 @@ from network.model.links import NetworkModel
 from network.model.topology import Topology
 from visa import paramset, setupproc
 from visa.node import VisaNode
+from visa.shading import METHODS
 from visa.state import copy_into
 
 from ..errors import ConfigError
 from ..stats import TRIANGLE_KEYS, bottleneck
+from . import alone
 from .frames import RunScene
 from .records import (Delivery, FrameRecord, LinkMessages, NodeFinish, Schedule, UnitResult, local_items,
                       payload_table)
@@ -63,20 +65,39 @@ def _node_share(scene, n_nodes: int, k: int, faces):
     return per[(n_nodes, k)]
 
 
+#: what the model times (SystemModel(timing=...)), each with its meaning
+SYSTEM, VISA_ALONE = "system", "visa"
+TIMINGS = {
+    SYSTEM: "the whole machine in virtual time: the MANNA nodes' compute, the crossbar's transfers, "
+            "the dedicated setup processors, the VISA units and depth compositing (`mannavisa run`)",
+    VISA_ALONE: "the VISA units alone (`mannavisa render`): MANNA's compute, the network's transfers, "
+                "the setup processors and compositing take no time, so each VISA unit has its "
+                "frame's parameter sets at its frame start; reflectance maps are loaded at the "
+                "frame's start, or charged before their material phase (system/alone.py)",
+}
+
+
 class SystemModel:
     """The whole machine of a resolved config.  shade False: timing only
     (the VISAs compute no colour; studies that need no image).  mesh: the
     scene's mesh, if already loaded (its node shares are kept for the
-    runs that share it)."""
+    runs that share it).  timing: what is timed, one of TIMINGS."""
 
-    def __init__(self, cfg: dict, shade: bool = True, mesh=None, frames: int = 1):
-        if cfg["visa"]["rm_lazy"]:
+    def __init__(self, cfg: dict, shade: bool = True, mesh=None, frames: int = 1, timing: str = SYSTEM):
+        if timing not in TIMINGS:
+            raise ValueError(f"timing: one of {', '.join(TIMINGS)}, got {timing!r}")
+        self.timing = timing
+        # a lazy map needs the frame's triangles first: the VISA alone only
+        self.lazy = bool(cfg["visa"]["rm_lazy"]) and timing == VISA_ALONE and shade \
+            and METHODS[cfg["visa"]["shading"]].uses_rm
+        if cfg["visa"]["rm_lazy"] and timing == SYSTEM:
             raise ConfigError("visa.rm_lazy: only `mannavisa render` computes lazy maps; a "
                               "distributed run computes each frame's map one frame ahead, "
                               "before the frame's triangles are known")
         self.cfg, self.shade, self.frames_total = cfg, shade, frames
         self._shared_mesh = mesh is not None
-        self.scene = RunScene(cfg, mesh)
+        # a lazy map is computed (and loaded) every frame
+        self.scene = RunScene(cfg, mesh, every_frame=True if self.lazy else None)
         self.mesh = self.scene.mesh
         self.views = self.scene.chans           # the views (mono; left, right; ch0..3)
         self.names = self.scene.names
@@ -113,11 +134,19 @@ class SystemModel:
         self.frames_done = 0        # frames finished (checkpoints: system/checkpoint.py)
         self.startup_rm_entries = 0
         self.startup_loads = {ci: 0 for ci in range(n_vis)}
+        self.alone_clock = {}       # VISA_ALONE: each unit's running clock, ticks
 
     # -- roles -------------------------------------------------------------
     def make_node(self, k: int) -> MannaNode:
         share = _node_share(self.scene.objects, self.n_nodes, k, self.ranges[k]) if self._shared_mesh else None
         return MannaNode(k, self.ranges[k], self.mesh, self.cfg, self.scene.objects, share)
+
+    def make_nodes(self) -> dict:
+        """{node id: MannaNode}: every MANNA node of the frame (under
+        VISA_ALONE, the untimed nodes of system/alone.py)."""
+        if self.timing == VISA_ALONE:
+            return alone.alone_nodes(self)
+        return {k: self.make_node(k) for k in range(self.n_nodes)}
 
     def make_visa(self, c: int) -> VisaNode:
         u = self.units[c]
@@ -383,7 +412,10 @@ class SystemModel:
     # -- the whole frame in this process ---------------------------------------
     def frame(self, f: int, nodes: dict, visas: dict) -> tuple[FrameRecord, dict]:
         """Frame f with every role here (nodes: {k: MannaNode}, visas:
-        {unit: VisaNode}, all of them): -> (FrameRecord, {unit: UnitResult})."""
+        {unit: VisaNode}, all of them): -> (FrameRecord, {unit: UnitResult}).
+        Under VISA_ALONE, system/alone.py's frame (nodes: make_nodes())."""
+        if self.timing == VISA_ALONE:
+            return alone.frame(self, f, nodes, visas)
         if f == 0:
             self.startup_rm(visas)
         jobs, loads = self.rm_jobs(f)

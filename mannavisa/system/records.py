@@ -122,6 +122,7 @@ class UnitResult:
     planes: list = field(default_factory=list)
     image: np.ndarray | None = None     # (H, W, len(planes)) uint8
     depth: DepthPart | None = None
+    clock_ps: tuple | None = None       # VISA alone: (start, render end, frame end) on the unit's clock
 
 
 @dataclass
