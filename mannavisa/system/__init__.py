@@ -12,8 +12,10 @@ of the machine, and the executor that runs it on OS processes.
     protocol.py  the message schema: every envelope kind and its checks
     frames.py    the scene of a run, its views, output names, composites
                  (anaglyph, panorama)
-    driver.py    the single-process frame driver (``mannavisa render``, the
-                 studies): VISA alone
+    alone.py     the model's frame timed as the VISA alone (model.VISA_ALONE:
+                 no MANNA, network, setup or compositing time)
+    driver.py    ``mannavisa render`` (the model, VISA alone) and the
+                 studies' single-process frame driver
     trace.py     the virtual timeline (trace.json) and the split of a
                  frame's time by resource
     checkpoint.py  checkpoints of a run and --resume (state by role, any

@@ -1,8 +1,10 @@
-"""The single-process frame driver: scene -> MANNA geometry and setup of
-the whole mesh -> parameter sets -> VISA rendering processor -> image,
-frame by frame, every channel in turn.  ``mannavisa render`` and the
-studies run frames through it; the distributed run (system.run) shares
-its scene and output stages (system.frames)."""
+"""``mannavisa render`` (render(): the system model of system/model.py
+timed as the VISA alone, system/alone.py) and the studies' single-process
+frame driver (FrameDriver: per frame and view, MANNA geometry and setup
+of the whole mesh -> parameter sets -> the view's VISA -> image, with the
+options the studies need: a first views only, reflectance maps only
+where the shading reads them, coverage masks).  Both share the scene and
+output stages (system.frames)."""
 from __future__ import annotations
 
 import time
