@@ -147,3 +147,18 @@ def test_visa_alone_model_frame():
             assert e - a == round(u.stats["visa_time_s"] * 1e12)
             ends[c] = e
         assert rec.virtual_time_s == max(u.stats["visa_time_s"] for u in res.values())
+
+
+def test_phong_with_several_map_sets(tmp_path):
+    """Phong with several map sets: the kernel draws each run of one RM
+    slot with its lighting registers, and the batch timeline reads the
+    gates of every run (before the fix, the last run's alone: an
+    IndexError in run, and in render now that it is the same VISA)."""
+    from mannavisa.system.driver import render
+    from mannavisa.system.run import run
+    from network.host.transport import InprocTransport
+    cfg = load_config(U.config("nine-materials"), [*U.SMALL, "visa.shading=phong"])
+    stats, r = run(cfg, InprocTransport(), frames=1)
+    _, images, per = render(cfg, frames=1)
+    assert np.array_equal(images["mono"], r.images["mono"]) and images["mono"].any()
+    assert per[0]["mono"]["parameter_sets"] == stats["per_frame"][0]["channels"]["mono"]["parameter_sets"]

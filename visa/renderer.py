@@ -166,13 +166,16 @@ class VisaRenderer:
             rmi = (np.asarray(f["ctrl"]) >> paramset.RM_SHIFT) & 7
             cut = np.concatenate([[0], np.nonzero(np.diff(rmi))[0] + 1, [n]])
             idle = 0
+            reached = []
             for a, b in zip(cut[:-1], cut[1:]):
                 regs = self.slot_lighting[int(rmi[a])]
                 sub = {k: v[a:b] for k, v in f.items()}
                 self._render(sub, modes[a:b], None if side is None else side[a:b],
                              None if gate is None else gate[a:b], regs)
                 idle += self.last_idle
-            self.last_idle = idle
+                reached.append(self.last_reached)
+            # every run's gates, not the last run's alone (the batch timeline reads them all)
+            self.last_idle, self.last_reached = idle, np.concatenate(reached)
         else:
             self._render(f, modes, side, gate, None)
         return self.t - t0
