@@ -135,7 +135,7 @@ def _unit(model, f, fs, c, vn, nodes, tables, manna_s) -> UnitResult:
 
     early = 0
     inframe = []
-    if model.shade:
+    if model.load_maps:
         for ld in plan.early:                  # at the frame's start, not charged
             r.load_rm(ld.slot, maps_of(ld))
             early += ld.k

@@ -77,19 +77,35 @@ TIMINGS = {
 }
 
 
+#: which reflectance maps the VISAs load (SystemModel(rm_maps=...))
+RM_MAPS = {
+    "always": "every view's maps, whatever the shading method (what render and run model)",
+    "if-used": "only for a shading method whose kernel branch reads them (VISA_ALONE only: "
+               "the accuracy study)",
+}
+
+
 class SystemModel:
     """The whole machine of a resolved config.  shade False: timing only
     (the VISAs compute no colour; studies that need no image).  mesh: the
     scene's mesh, if already loaded (its node shares are kept for the
-    runs that share it).  timing: what is timed, one of TIMINGS."""
+    runs that share it).  timing: what is timed, one of TIMINGS; rm_maps:
+    one of RM_MAPS; lazy: compute only the map cells a frame's triangles
+    can address (None: visa.rm_lazy; VISA_ALONE only, for a method that
+    reads the maps)."""
 
-    def __init__(self, cfg: dict, shade: bool = True, mesh=None, frames: int = 1, timing: str = SYSTEM):
+    def __init__(self, cfg: dict, shade: bool = True, mesh=None, frames: int = 1, timing: str = SYSTEM,
+                 rm_maps: str = "always", lazy: bool | None = None):
         if timing not in TIMINGS:
             raise ValueError(f"timing: one of {', '.join(TIMINGS)}, got {timing!r}")
+        if rm_maps not in RM_MAPS or (rm_maps != "always" and timing != VISA_ALONE):
+            raise ValueError(f"rm_maps: {rm_maps!r} with timing {timing!r}")
         self.timing = timing
+        uses_rm = METHODS[cfg["visa"]["shading"]].uses_rm
+        self.load_maps = shade and (rm_maps == "always" or uses_rm)
         # a lazy map needs the frame's triangles first: the VISA alone only
-        self.lazy = bool(cfg["visa"]["rm_lazy"]) and timing == VISA_ALONE and shade \
-            and METHODS[cfg["visa"]["shading"]].uses_rm
+        self.lazy = bool(cfg["visa"]["rm_lazy"] if lazy is None else lazy) and timing == VISA_ALONE \
+            and shade and uses_rm
         if cfg["visa"]["rm_lazy"] and timing == SYSTEM:
             raise ConfigError("visa.rm_lazy: only `mannavisa render` computes lazy maps; a "
                               "distributed run computes each frame's map one frame ahead, "
@@ -148,10 +164,12 @@ class SystemModel:
             return alone.alone_nodes(self)
         return {k: self.make_node(k) for k in range(self.n_nodes)}
 
-    def make_visa(self, c: int) -> VisaNode:
+    def make_visa(self, c: int, capture: bool = False) -> VisaNode:
+        """Unit c's VISA; capture: keep each frame's written pixels and z
+        (visa.node.VisaNode.capture_depth) even where not composited."""
         u = self.units[c]
         return VisaNode(c, self.unames[c], self.cfg, self.scene.lightings[self.names[u.view]], self.shade,
-                        region=u.region, capture_depth=u.share is not None)
+                        region=u.region, capture_depth=capture or u.share is not None)
 
     # -- reflectance maps ----------------------------------------------------
     def startup_rm(self, visas: dict):
