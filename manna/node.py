@@ -191,11 +191,13 @@ class MannaNode:
                                 float(t.ready[i]), cnt, payload))
         return msgs
 
-    def frame_table(self, f: int, chans, models, rm_jobs=(), units=None) -> "MessageTable":
+    def frame_table(self, f: int, chans, models, rm_jobs=(), units=None, timed: bool = True) -> "MessageTable":
         """One frame of this node: geometry and setup for every channel
         (view: manna.objects.ChannelScene), then its link messages to each
         VISA (units: [Unit], default one per view) as a table (numbered in
-        send order; `channel` is the unit).  models: per object."""
+        send order; `channel` is the unit).  models: per object.  timed
+        False: no cost model (every message ready at 0, one batch per RM
+        phase of a stream, its link bytes the records'): the VISA alone."""
         if units is None:
             units = [Unit(v) for v in range(len(chans))]
         rm_ready, rm_ch, rm_n, rm_cnt, rm_maps = [], [], [], [], []
@@ -225,6 +227,11 @@ class MannaNode:
         per_vertex = c.transform + (c.vertex_record if self.dedicated else 0.0)
         for ci, ch in enumerate(chans):
             out, counts = parts_frame(self.parts, self.scene, self.cfg, ch, models)
+            outs.append(out)
+            counts_v.append(counts)
+            phases.append(pset_phases(self.parts, self.scene, ch, counts))
+            if not timed:
+                continue
             fate = out.stats["fate"]
             n_psets = np.bincount(out.stats["pset_source"], minlength=n) if n else np.zeros(0)
             cyc[:, ci] = (c.cull + (fate >= 2) * c.clip_test + (fate == 3) * c.clip
@@ -236,11 +243,8 @@ class MannaNode:
                     # each vertex is transformed once, before the triangles that use
                     # it: charged to the first triangle of each 32-face block
                     cyc[a:a + pm.n_faces:BLOCK, ci] += bv * per_vertex
-            outs.append(out)
-            counts_v.append(counts)
-            phases.append(pset_phases(self.parts, self.scene, ch, counts))
         # triangle-major timeline: each triangle for every channel in turn
-        ready = t + np.cumsum(cyc.reshape(-1)).reshape(n, nch) / c.rate if n else np.zeros((0, nch))
+        ready = t + np.cumsum(cyc.reshape(-1)).reshape(n, nch) / c.rate if n and timed else np.zeros((n, nch))
         compute_end = t + (cyc.sum() / c.rate)
         self.streams = {}
         cols = [[np.asarray(rm_ready, np.float64)], [np.asarray(rm_ch, np.int64)],
@@ -270,7 +274,8 @@ class MannaNode:
             cut = np.concatenate([[0], np.nonzero(np.diff(ph))[0] + 1, [m]])
             cnts = []
             for a0, b0 in zip(cut[:-1], cut[1:]):
-                sent, a, cnt = batches(r[a0:b0], self.batch, self.timeout)
+                sent, a, cnt = (batches(r[a0:b0], self.batch, self.timeout) if timed else
+                                (np.zeros(1), np.zeros(1, np.int64), np.array([b0 - a0], np.int64)))
                 cols[0].append(sent)
                 cols[1].append(np.full(len(a), ui, np.int64))
                 cols[2].append(cnt * rs)
@@ -278,7 +283,7 @@ class MannaNode:
                 cols[4].append(a + a0)
                 cols[5].append(np.full(len(a), ph[a0], np.int64))
                 cnts.append(cnt)
-            if self.dedicated:           # the stream's batches in order: vertex records
+            if self.dedicated and timed:     # the stream's batches in order: vertex records
                 nb = self._record_bytes(outs[u.view], src, np.concatenate(cnts), rs, chans[u.view])
                 cols[2][-len(cnts):] = np.split(nb, np.cumsum([len(x) for x in cnts])[:-1])
         ready_s, chan, nbytes, count, start, phase = (np.concatenate(x) for x in cols)

@@ -74,7 +74,8 @@ def frame(model, f: int, nodes: dict, visas: dict):
     clock_ps: (start, render end, frame end) on the unit's running clock."""
     t0 = time.perf_counter()
     fs = model.scene.state(f)
-    tables = {k: nodes[k].frame_table(f, fs.chans, fs.models, (), model.units) for k in sorted(nodes)}
+    tables = {k: nodes[k].frame_table(f, fs.chans, fs.models, (), model.units, timed=False)
+              for k in sorted(nodes)}
     manna_s = (time.perf_counter() - t0) / max(len(visas), 1)
     results = {c: _unit(model, f, fs, c, visas[c], nodes, tables, manna_s) for c in sorted(visas)}
     tri = {v.name: dict.fromkeys(TRIANGLE_KEYS, 0) for v in model.views}
