@@ -162,3 +162,18 @@ def test_phong_with_several_map_sets(tmp_path):
     _, images, per = render(cfg, frames=1)
     assert np.array_equal(images["mono"], r.images["mono"]) and images["mono"].any()
     assert per[0]["mono"]["parameter_sets"] == stats["per_frame"][0]["channels"]["mono"]["parameter_sets"]
+
+
+def test_depth_share_without_a_node_and_lazy_maps():
+    """Depth with fewer MANNA nodes than shares: the shares no node feeds
+    draw nothing, as in a run, also with lazy maps (computed from no
+    triangles); lazy maps give the images full maps give."""
+    from mannavisa.system.driver import render
+    base = [*U.SMALL, "system.decomposition=depth", "system.manna_nodes=2", "scene.spin_deg_per_frame=5"]
+    out = {}
+    for lazy in ("false", "true"):
+        _, images, per = render(load_config(U.config("tiles-4"), [*base, f"visa.rm_lazy={lazy}"]), frames=2)
+        assert [fr["mono.2"]["parameter_sets"] for fr in per] == [0, 0]
+        assert all(fr["mono.0"]["parameter_sets"] > 0 for fr in per)
+        out[lazy] = images["mono"]
+    assert np.array_equal(out["false"], out["true"]) and out["true"].any()

@@ -115,14 +115,18 @@ def _unit(model, f, fs, c, vn, nodes, tables, manna_s) -> UnitResult:
             regs.setdefault(ch.phase[sid], []).append((slot, ch.lightings[sid]))
     computed = 0
     lazy_maps = {}
-    if model.lazy and node is not None:
+    if model.lazy:
         # lazy maps: only the cells this frame's triangles of each set
         # can address (the normals of what was set up), every frame
         objs = model.scene.objects
-        out = node.view_outs[u.view]
-        sid_of = np.repeat(np.array([objs.set_of[i] for i, _ in node.parts], np.int64), node.view_counts[u.view])
+        if node is not None:
+            normals = node.view_outs[u.view].normals
+            sid_of = np.repeat(np.array([objs.set_of[i] for i, _ in node.parts], np.int64),
+                               node.view_counts[u.view])
+        else:                                  # a depth share no node feeds
+            normals, sid_of = np.zeros((0, 3, 3)), np.zeros(0, np.int64)
         for sid in ch.slot:
-            mask = lazy_entries(out.normals[sid_of == sid], r.rm_size)
+            mask = lazy_entries(normals[sid_of == sid], r.rm_size)
             lazy_maps[sid] = reflectance_maps(ch.lightings[sid], r.rm_size, entries=mask)
             computed += int(mask.sum()) * lazy_maps[sid].shape[0]
 
