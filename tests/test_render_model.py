@@ -23,7 +23,10 @@ import pytest
 import runutil as U
 from mannavisa import cli
 from mannavisa.config import load_config
+from mannavisa.system.driver import render
 from mannavisa.system.model import TIMINGS, VISA_ALONE, SystemModel
+from mannavisa.system.run import run
+from network.host.transport import InprocTransport
 
 PINS = Path(__file__).parent / "data" / "render_pins.json"
 
@@ -119,7 +122,6 @@ def test_render_is_the_run_visa_alone(tmp_path, case):
 def test_setup_processor_takes_no_time_alone():
     """VISA alone, the dedicated setup processors are not timed: the same
     VISA times as system.setup = manna (a run's differ)."""
-    from mannavisa.system.driver import render
     base = [*U.SMALL, "scene.spin_deg_per_frame=5"]
     t = {}
     for setup in ("manna", "dedicated"):
@@ -154,9 +156,6 @@ def test_phong_with_several_map_sets(tmp_path):
     slot with its lighting registers, and the batch timeline reads the
     gates of every run (before the fix, the last run's alone: an
     IndexError in run, and in render now that it is the same VISA)."""
-    from mannavisa.system.driver import render
-    from mannavisa.system.run import run
-    from network.host.transport import InprocTransport
     cfg = load_config(U.config("nine-materials"), [*U.SMALL, "visa.shading=phong"])
     stats, r = run(cfg, InprocTransport(), frames=1)
     _, images, per = render(cfg, frames=1)
@@ -168,7 +167,6 @@ def test_depth_share_without_a_node_and_lazy_maps():
     """Depth with fewer MANNA nodes than shares: the shares no node feeds
     draw nothing, as in a run, also with lazy maps (computed from no
     triangles); lazy maps give the images full maps give."""
-    from mannavisa.system.driver import render
     base = [*U.SMALL, "system.decomposition=depth", "system.manna_nodes=2", "scene.spin_deg_per_frame=5"]
     out = {}
     for lazy in ("false", "true"):
