@@ -33,10 +33,12 @@ from network.model.links import NetworkModel
 from network.model.topology import Topology
 from visa import paramset, setupproc
 from visa.node import VisaNode
+from visa.shading import METHODS
 from visa.state import copy_into
 
 from ..errors import ConfigError
 from ..stats import TRIANGLE_KEYS, bottleneck
+from . import alone
 from .frames import RunScene
 from .records import (Delivery, FrameRecord, LinkMessages, NodeFinish, Schedule, UnitResult, local_items,
                       payload_table)
@@ -63,20 +65,55 @@ def _node_share(scene, n_nodes: int, k: int, faces):
     return per[(n_nodes, k)]
 
 
+#: what the model times (SystemModel(timing=...)), each with its meaning
+SYSTEM, VISA_ALONE = "system", "visa"
+TIMINGS = {
+    SYSTEM: "the whole machine in virtual time: the MANNA nodes' compute, the crossbar's transfers, "
+            "the dedicated setup processors, the VISA units and depth compositing (`mannavisa run`)",
+    VISA_ALONE: "the VISA units alone (`mannavisa render`): MANNA's compute, the network's transfers, "
+                "the setup processors and compositing take no time, so each VISA unit has its "
+                "frame's parameter sets at its frame start; reflectance maps are loaded at the "
+                "frame's start, or charged before their material phase (system/alone.py)",
+}
+
+
+#: which reflectance maps the VISAs load (SystemModel(rm_maps=...))
+RM_MAPS = {
+    "always": "every view's maps, whatever the shading method (what render and run model)",
+    "if-used": "only for a shading method whose kernel branch reads them (VISA_ALONE only: "
+               "the accuracy study)",
+}
+
+
 class SystemModel:
     """The whole machine of a resolved config.  shade False: timing only
     (the VISAs compute no colour; studies that need no image).  mesh: the
     scene's mesh, if already loaded (its node shares are kept for the
-    runs that share it)."""
+    runs that share it).  timing: what is timed, one of TIMINGS; rm_maps:
+    one of RM_MAPS; lazy: compute only the map cells a frame's triangles
+    can address (None: visa.rm_lazy; VISA_ALONE only, for a method that
+    reads the maps)."""
 
-    def __init__(self, cfg: dict, shade: bool = True, mesh=None, frames: int = 1):
-        if cfg["visa"]["rm_lazy"]:
+    def __init__(self, cfg: dict, shade: bool = True, mesh=None, frames: int = 1, timing: str = SYSTEM,
+                 rm_maps: str = "always", lazy: bool | None = None):
+        if timing not in TIMINGS:
+            raise ValueError(f"timing: one of {', '.join(TIMINGS)}, got {timing!r}")
+        if rm_maps not in RM_MAPS or (rm_maps != "always" and timing != VISA_ALONE):
+            raise ValueError(f"rm_maps: {rm_maps!r} with timing {timing!r}")
+        self.timing = timing
+        uses_rm = METHODS[cfg["visa"]["shading"]].uses_rm
+        self.load_maps = shade and (rm_maps == "always" or uses_rm)
+        # a lazy map needs the frame's triangles first: the VISA alone only
+        self.lazy = bool(cfg["visa"]["rm_lazy"] if lazy is None else lazy) and timing == VISA_ALONE \
+            and shade and uses_rm
+        if cfg["visa"]["rm_lazy"] and timing == SYSTEM:
             raise ConfigError("visa.rm_lazy: only `mannavisa render` computes lazy maps; a "
                               "distributed run computes each frame's map one frame ahead, "
                               "before the frame's triangles are known")
         self.cfg, self.shade, self.frames_total = cfg, shade, frames
         self._shared_mesh = mesh is not None
-        self.scene = RunScene(cfg, mesh)
+        # a lazy map is computed (and loaded) every frame
+        self.scene = RunScene(cfg, mesh, every_frame=True if self.lazy else None)
         self.mesh = self.scene.mesh
         self.views = self.scene.chans           # the views (mono; left, right; ch0..3)
         self.names = self.scene.names
@@ -113,16 +150,26 @@ class SystemModel:
         self.frames_done = 0        # frames finished (checkpoints: system/checkpoint.py)
         self.startup_rm_entries = 0
         self.startup_loads = {ci: 0 for ci in range(n_vis)}
+        self.alone_clock = {}       # VISA_ALONE: each unit's running clock, ticks
 
     # -- roles -------------------------------------------------------------
     def make_node(self, k: int) -> MannaNode:
         share = _node_share(self.scene.objects, self.n_nodes, k, self.ranges[k]) if self._shared_mesh else None
         return MannaNode(k, self.ranges[k], self.mesh, self.cfg, self.scene.objects, share)
 
-    def make_visa(self, c: int) -> VisaNode:
+    def make_nodes(self) -> dict:
+        """{node id: MannaNode}: every MANNA node of the frame (under
+        VISA_ALONE, the untimed nodes of system/alone.py)."""
+        if self.timing == VISA_ALONE:
+            return alone.alone_nodes(self)
+        return {k: self.make_node(k) for k in range(self.n_nodes)}
+
+    def make_visa(self, c: int, capture: bool = False) -> VisaNode:
+        """Unit c's VISA; capture: keep each frame's written pixels and z
+        (visa.node.VisaNode.capture_depth) even where not composited."""
         u = self.units[c]
         return VisaNode(c, self.unames[c], self.cfg, self.scene.lightings[self.names[u.view]], self.shade,
-                        region=u.region, capture_depth=u.share is not None)
+                        region=u.region, capture_depth=capture or u.share is not None)
 
     # -- reflectance maps ----------------------------------------------------
     def startup_rm(self, visas: dict):
@@ -383,7 +430,10 @@ class SystemModel:
     # -- the whole frame in this process ---------------------------------------
     def frame(self, f: int, nodes: dict, visas: dict) -> tuple[FrameRecord, dict]:
         """Frame f with every role here (nodes: {k: MannaNode}, visas:
-        {unit: VisaNode}, all of them): -> (FrameRecord, {unit: UnitResult})."""
+        {unit: VisaNode}, all of them): -> (FrameRecord, {unit: UnitResult}).
+        Under VISA_ALONE, system/alone.py's frame (nodes: make_nodes())."""
+        if self.timing == VISA_ALONE:
+            return alone.frame(self, f, nodes, visas)
         if f == 0:
             self.startup_rm(visas)
         jobs, loads = self.rm_jobs(f)
