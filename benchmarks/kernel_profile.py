@@ -43,16 +43,16 @@ sys.path.insert(0, str(HERE))
 import mutants  # noqa: E402  (the copy of the tracked files)
 KERNEL = "visa/fast/kernel.py"
 
-_RM_START = "                                xn = path16(v0)\n"
-_RM_END = "                                rm_touch[i2, i1] = 1     # cells a lazy RM must fill\n"
+_RM_START = "                                    xn = path16(v0)\n"
+_RM_END = "                                    rm_touch[i2, i1] = 1     # cells a lazy RM must fill\n"
 _BANK = ("                            t, stall = bank_write(x, row, t, bank_plain, t_fbw, t_bank,\n"
          "                                                  bank_ring, bank_head, bank_last)\n")
 _CTRL = "        mode, rmi, half, coloured, long_left, ztest, zwrite, rgbwrite = ctrl_bits(ctrl[k])\n"
 _LOOP = "                    for x in range(a, b):\n"
-_MISS1 = "                                    p1c, lo1, hi1 = cell_miss(ax, zn, atan_flat, atan_bits, runs,\n"
-_MISS2 = "                                    p2c, lo2, hi2 = cell_miss(ay, zn, atan_flat, atan_bits, runs,\n"
-_SG1 = "                                sg = 1 if xn < 0 else 0\n"
-_NC = "N_COUNTERS = 9\n"
+_MISS1 = "                                        p1c, lo1, hi1 = cell_miss(ax, zn, atan_flat, atan_bits, runs,\n"
+_MISS2 = "                                        p2c, lo2, hi2 = cell_miss(ay, zn, atan_flat, atan_bits, runs,\n"
+_SG1 = "                                    sg = 1 if xn < 0 else 0\n"
+_NC = "N_COUNTERS = 12\n"
 
 
 def _between(src: str, start: str, end: str, new: str) -> str:
@@ -68,7 +68,7 @@ def _once(src: str, old: str, new: str) -> str:
 
 def variant_source(src: str, name: str) -> str:
     """visa/fast/kernel.py with one stage removed (or counters added)."""
-    ind = " " * 32
+    ind = " " * 36
     if name == "full":
         return src
     if name == "no-angles":
@@ -80,13 +80,13 @@ def variant_source(src: str, name: str) -> str:
     if name == "no-pixels":
         return _once(src, _LOOP, "                    c_pix += b - a\n                    for x in range(a, a):\n")
     if name == "count":
-        # slots 9, 10: misses of angle 1 and 2; 11: pixels where either
-        # missed; 12: pixels the RM path shaded
-        s = _once(src, _NC, "N_COUNTERS = 13\n")
-        s = _once(s, _SG1, f"{ind}counters[12] += 1\n{ind}mp = 0\n" + _SG1)
-        s = _once(s, _MISS1, f"{ind}    counters[9] += 1\n{ind}    mp = 1\n" + _MISS1)
-        s = _once(s, _MISS2, f"{ind}    counters[10] += 1\n{ind}    mp = 1\n" + _MISS2)
-        return _once(s, _RM_END, _RM_END + f"{ind}counters[11] += mp\n")
+        # slots 12, 13: misses of angle 1 and 2; 14: pixels where either
+        # missed; 15: pixels the RM path shaded (after the kernel's own 12)
+        s = _once(src, _NC, "N_COUNTERS = 16\n")
+        s = _once(s, _SG1, f"{ind}counters[15] += 1\n{ind}mp = 0\n" + _SG1)
+        s = _once(s, _MISS1, f"{ind}    counters[12] += 1\n{ind}    mp = 1\n" + _MISS1)
+        s = _once(s, _MISS2, f"{ind}    counters[13] += 1\n{ind}    mp = 1\n" + _MISS2)
+        return _once(s, _RM_END, _RM_END + f"{ind}counters[14] += mp\n")
     raise ValueError(name)
 
 
@@ -110,10 +110,12 @@ def child(mesh: str, repeats: int, count: bool) -> dict:
     drv = FrameDriver(cfg)
     c = drv.chans[0]
     vr = drv.visas[c.name]
-    maps, _ = drv.rmc[c.name].update(drv.scene.lightings[c.name])
-    vr.load_rm(0, maps)
     from manna.pipeline import node_frame
-    out = node_frame(drv.mesh, cfg, drv.scene.lightings[c.name], drv.scene.model(0), c.view, c.proj)
+    from manna.reflectance import reflectance_maps
+    lighting = drv.scene.lightings[c.name]
+    vr.load_rm(0, reflectance_maps(lighting, vr.rm_size))
+    model = drv.scene.state(0).models[0]          # the one mesh's model matrix at frame 0
+    out = node_frame(drv.mesh, cfg, lighting, model, c.view, c.proj)
     times = []
     res = {"mesh": mesh, "parameter_sets": int(len(out.packed))}
     if not count:
@@ -123,7 +125,7 @@ def child(mesh: str, repeats: int, count: bool) -> dict:
         phases = {"manna_ms": [], "fb_clear_ms": [], "unpack_ms": []}
         for _ in range(repeats):
             t0 = time.perf_counter()
-            node_frame(drv.mesh, cfg, drv.scene.lightings[c.name], drv.scene.model(0), c.view, c.proj)
+            node_frame(drv.mesh, cfg, lighting, model, c.view, c.proj)
             t1 = time.perf_counter()
             vr.begin_frame()
             t2 = time.perf_counter()
@@ -139,9 +141,9 @@ def child(mesh: str, repeats: int, count: bool) -> dict:
         dt = time.perf_counter() - t0
         if count and i == 0:
             k = vr.counters
-            px = int(k[12])
-            res.update({"rm_pixels": px, "miss_angle1": int(k[9]), "miss_angle2": int(k[10]),
-                        "pixels_missed": int(k[11])})
+            px = int(k[15])
+            res.update({"rm_pixels": px, "miss_angle1": int(k[12]), "miss_angle2": int(k[13]),
+                        "pixels_missed": int(k[14])})
         vr.end_frame()
         if i:                                 # frame 0: compile and warm-up
             times.append(dt)
