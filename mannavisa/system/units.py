@@ -15,8 +15,6 @@ from __future__ import annotations
 
 import numpy as np
 
-from simtime import S_PER_TICK
-
 from manna.node import Unit
 from visa import fixedpoint as fx
 
@@ -113,7 +111,7 @@ def compositing_sends(units, end_ps: dict, depth: dict, n_views: int, net, geome
         return out, None
     ids = np.asarray(ids, np.int64)
     res = net.simulate({"msg_id": ids, "src": src, "dst": dst, "nbytes": np.asarray(nb, np.int64),
-                        "ready_time": np.asarray(rdy, np.float64) * S_PER_TICK, "order_key": ids[:, None],
+                        "ready_ticks": np.asarray(rdy, np.int64), "order_key": ids[:, None],
                         "src_id": ids, "dst_id": np.asarray([int(d[4:]) for d in dst], np.int64)})
     dl = res.delivery_ticks
     for i, c in enumerate(ids.tolist()):

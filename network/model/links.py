@@ -99,14 +99,14 @@ class NetworkModel:
                 self._in_port[n] = topology.port(b, a)
 
     # ----------------------------------------------------------- input prep
-    def _check_horizon(self, nbytes, ready, hops: int) -> None:
+    def _check_horizon(self, nbytes, ready_t, hops: int) -> None:
         """Bound the last delivery: the latest ready time plus every message
         crossing every hop of the longest route back to back at the slowest
         link."""
         if not len(nbytes):
             return
         bw = min([self.bandwidth, *self.link_bandwidth.values()])
-        end = float(ready.max()) / self.tick + hops * (float(nbytes.sum(dtype=np.float64)) / (bw * self.tick)
+        end = float(ready_t.max()) + hops * (float(nbytes.sum(dtype=np.float64)) / (bw * self.tick)
                                                        + len(nbytes) * self.latency_ticks)
         if not end < HORIZON_TICKS:
             raise NetworkConfigError(
@@ -124,7 +124,11 @@ class NetworkModel:
             ids = np.asarray(cols["msg_id"])
             srcs, dsts = list(cols["src"]), list(cols["dst"])
             nbytes = np.asarray(cols["nbytes"])
-            ready = np.asarray(cols["ready_time"], dtype=np.float64)
+            # ready times in seconds (ready_time), or already in ticks (ready_ticks)
+            given_t = np.asarray(cols["ready_ticks"]) if "ready_ticks" in cols else None
+            if given_t is not None and given_t.dtype.kind not in "iu":
+                raise ValueError("ready_ticks must be integers")
+            ready = given_t if given_t is not None else np.asarray(cols["ready_time"], dtype=np.float64)
             okeys = cols["order_key"]
             codes = (cols.get("src_id"), cols.get("dst_id"))
         else:
@@ -139,6 +143,7 @@ class NetworkModel:
             nbytes = np.asarray(nbytes)
             ready = np.asarray(ready, dtype=np.float64)
             codes = (None, None)
+            given_t = None
         M = len(ids)
         if not (len(srcs) == len(dsts) == len(nbytes) == len(ready) == len(okeys) == M):
             raise ValueError("message columns differ in length")
@@ -163,8 +168,8 @@ class NetworkModel:
         for (s, d) in pairs:
             r = self.topology.route(s, d)
             routes.append([self.link_index[x] for x in r])
-        self._check_horizon(nbytes, ready, max((len(r) for r in routes), default=0))
-        ready_t = np.rint(ready / self.tick).astype(np.int64)
+        ready_t = given_t.astype(np.int64) if given_t is not None else np.rint(ready / self.tick).astype(np.int64)
+        self._check_horizon(nbytes, ready_t, max((len(r) for r in routes), default=0))
         rank = self._rank(ids, okeys)
         return ids, nbytes, ready_t, rank, rid, routes
 
@@ -230,8 +235,9 @@ class NetworkModel:
     def simulate(self, messages, method: str = "auto", log: bool = False) -> SimResult:
         """Simulate ``messages``: tuples (msg_id, src, dst, nbytes, ready_time,
         order_key) or a mapping of equally long columns with those names
-        (``order_key`` may then be an (M, k) int array; optional ``src_id``
-        and ``dst_id``: integer codes of the names, to group routes fast).
+        (``order_key`` may then be an (M, k) int array; ``ready_ticks``, int
+        ticks, may replace ``ready_time``, seconds; optional ``src_id`` and
+        ``dst_id``: integer codes of the names, to group routes fast).
 
         ``method``: "auto" (sweep when possible; events when ``log``),
         "sweep" or "events"."""
