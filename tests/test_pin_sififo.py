@@ -43,7 +43,7 @@ def stream():
 
 def frame(node, deliveries, st):
     """deliveries: [(arrival ns, "pset", first set) or (arrival ns, "rm", None)]."""
-    arr = np.array([d[0] * NS * 1e-12 for d in deliveries])
+    arr = np.array([d[0] * NS for d in deliveries], np.int64)     # ticks
     is_rm = np.array([d[1] == "rm" for d in deliveries])
     start = np.array([d[2] or 0 for d in deliveries], np.int64)
     count = np.where(is_rm, 0, 1).astype(np.int64)

@@ -144,9 +144,10 @@ def test_visa_alone_model_frame():
         assert set(rec.images) == {"mono"} and rec.images["mono"].shape == (128, 160, 3)
         assert sorted(res) == [0, 1, 2, 3]
         for c, u in res.items():
-            a, b, e = u.clock_ps
-            assert a == ends.get(c, 0) and a <= b <= e      # the clock runs on
-            assert e - a == round(u.stats["visa_time_s"] * 1e12)
+            a, b, d, e = u.clock_ps
+            assert a == ends.get(c, 0) and a <= b <= d <= e      # the clock runs on
+            assert e - a == round(u.stats["visa_time_s"] * 1e12) == u.ticks["end"]
+            assert d - b == u.ticks["pipeline_drain"]
             ends[c] = e
         assert rec.virtual_time_s == max(u.stats["visa_time_s"] for u in res.values())
 

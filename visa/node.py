@@ -24,7 +24,9 @@ import numpy as np
 
 from . import paramset, texture
 from .errors import ParamsetError
-from .renderer import PS, VisaRenderer
+from simtime import S_PER_TICK
+
+from .renderer import VisaRenderer
 from .state import as_float
 
 
@@ -48,13 +50,17 @@ class VisaNode:
         self.busy = 0.0
         self.stall = 0.0
         self.timeline = np.zeros((0, TIMELINE_COLUMNS), np.int64)
+        #: the last frame's times in integer ticks, what the model reads:
+        #: end, busy, fb_stall, texture_stall, fcm_init, pipeline_drain
+        self.frame_ticks = {}
 
     def frame(self, items, next_slot: int = 3) -> dict:
         """items: [(arrival_s, kind, body)] in arrival order; kind "pset" with
         body (stream, start, count), or "rm" with body {"maps"}.  The
         parameter sets are gathered in arrival order and rendered in one
         kernel call; each batch waits for its arrival (gate), RM loads split
-        the call.  Returns stats with 'end_s' (frame-relative) and 'busy_s'.
+        the call.  Returns stats with 'end_s' (frame-relative) and 'busy_s'
+        (reporting; the model reads frame_ticks)
         A stream is a dict with "fields", "side", "n" (protocol.decode_payload)
         or a protocol.PsetStream."""
         streams, sid = [], {}
@@ -73,12 +79,13 @@ class VisaNode:
                 sid[id(st)] = len(streams)
                 streams.append(st)
             ref[i] = sid[id(st)]
-        return self.frame_arrays(arr, is_rm, ref, start, count, streams, maps, next_slot)
+        a_ps = np.rint(arr / S_PER_TICK).astype(np.int64)
+        return self.frame_arrays(a_ps, is_rm, ref, start, count, streams, maps, next_slot)
 
     def frame_arrays(self, arrival, is_rm, stream, start, count, streams, maps,
                      next_slot: int = 3, phase=None, rm_order=None, loads=None, n_phases: int = 1,
                      regs=None) -> dict:
-        """frame() with the deliveries as columns: arrival (s), is_rm, and
+        """frame() with the deliveries as columns: arrival (int64 ticks), is_rm, and
         for a batch its stream (index into streams), start and count; maps:
         {delivery index: RM maps}.
 
@@ -95,7 +102,10 @@ class VisaNode:
         self.r.fb.clear_back()                                  # r.begin_frame()
         r.restart_clock()
         order = np.argsort(arrival, kind="stable")
-        a_ps = np.rint(arrival / PS).astype(np.int64)       # == int(round(arrival / PS))
+        a_ps = np.asarray(arrival)
+        if a_ps.dtype.kind not in "iu":
+            raise TypeError(f"arrival times: integer ticks, got {a_ps.dtype}")
+        a_ps = a_ps.astype(np.int64, copy=False)
         busy = 0
         src = _Sources(streams)
         n = len(arrival)
@@ -166,12 +176,13 @@ class VisaNode:
         tl.append([[TL_DRAIN, t_init, t_drained, r.rgb_stages, -1],
                    [TL_FCM_INIT, t_drained, r.t, st["fcm_init_entries"], -1]])
         self.timeline = np.concatenate([np.asarray(x, np.int64).reshape(-1, TIMELINE_COLUMNS) for x in tl])
-        st["end_s"] = r.t * PS
-        st["busy_s"] = busy * PS
+        self.frame_ticks = {"end": int(r.t), "busy": int(busy), **r.frame_ticks}
+        st["end_s"] = r.t * S_PER_TICK
+        st["busy_s"] = busy * S_PER_TICK
         st["rm_loads"] = n_loaded
         st["rm_reloads"] = n_reloaded
         st["rm_phases"] = max(int(n_phases), 1)
-        self.busy += busy * PS
+        self.busy += busy * S_PER_TICK
         self.stall += st["fb_stall_s"]
         return st
 

@@ -75,6 +75,7 @@ class VisaRenderer:
         self.shade = bool(shade)
         self.counters = np.zeros(N_COUNTERS, np.int64)
         self.t = 0                      # virtual clock, ps
+        self.frame_ticks = {}           # the last frame's times, ticks (end_frame)
         self.lights = np.zeros((0, 3))
         self.lcols = np.zeros((0, 3))
         self.mat = np.zeros(4)
@@ -283,6 +284,10 @@ class VisaRenderer:
         self.si_state[0] = self.t
         self.fb.swap()
         c = self.counters
+        # the frame's times as the model keeps them, integer ticks (the
+        # stats' ``_s`` below are formed from these, for reporting only)
+        self.frame_ticks = {"fb_stall": int(c[C_STALL_PS]), "texture_stall": int(c[C_TEX_STALL_PS]),
+                            "fcm_init": init_entries * self.t_pix, "pipeline_drain": drain}
         st = {
             "parameter_sets": int(c[C_TRIS]),
             "scanlines": int(c[C_SCANLINES]),

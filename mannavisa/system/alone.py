@@ -71,7 +71,7 @@ def frame(model, f: int, nodes: dict, visas: dict):
     {unit: UnitResult}).  The record's stats: {"channels": {unit name:
     render's channel record}, "triangles": {view: {TRIANGLE_KEYS: n}}};
     its images: every view, assembled from its units; each result's
-    clock_ps: (start, render end, frame end) on the unit's running clock."""
+    clock_ps: (start, render end, pipeline drained, frame end) on the unit's running clock."""
     t0 = time.perf_counter()
     fs = model.scene.state(f)
     tables = {k: nodes[k].frame_table(f, fs.chans, fs.models, (), model.units, timed=False)
@@ -156,7 +156,7 @@ def _unit(model, f, fs, c, vn, nodes, tables, manna_s) -> UnitResult:
     nb, nr = len(bt), len(inframe)
     is_rm = np.concatenate([np.zeros(nb, bool), np.ones(nr, bool)])
     pad = np.zeros(nr, np.int64)
-    st = vn.frame_arrays(np.zeros(nb + nr), is_rm, np.zeros(nb + nr, np.int64),
+    st = vn.frame_arrays(np.zeros(nb + nr, np.int64), is_rm, np.zeros(nb + nr, np.int64),
                          np.concatenate([bt[:, 1], pad]), np.concatenate([bt[:, 2], pad]), streams,
                          {nb + j: m for j, m in enumerate(rm)}, phase=np.concatenate([ph, pad]),
                          rm_order={nb + j: j for j in range(nr)},
@@ -172,12 +172,14 @@ def _unit(model, f, fs, c, vn, nodes, tables, manna_s) -> UnitResult:
     cst["rm_phases"] = plan.n_phases
     cst["visa_time_s"] = r.t * S_PER_TICK
     cst["wall_s"] = time.perf_counter() - t0 + manna_s
-    res = UnitResult(c, cst, vn.timeline)
+    res = UnitResult(c, cst, vn.timeline, dict(vn.frame_ticks))
     if vn.capture_depth:
         res.depth = depth_part(vn, model.shade)
     # the unit's clock runs on from frame to frame
     a = model.alone_clock.get(c, 0)
-    render_end = int(vn.timeline[-2, 1]) if len(vn.timeline) >= 2 else r.t
-    res.clock_ps = (a, a + render_end, a + r.t)
+    # the frame's last two intervals: the RGB pipeline's drain, the FCM init
+    render_end, drained = (int(vn.timeline[-2, 1]), int(vn.timeline[-2, 2])) if len(vn.timeline) >= 2 \
+        else (r.t, r.t)
+    res.clock_ps = (a, a + render_end, a + drained, a + r.t)
     model.alone_clock[c] = a + r.t
     return res

@@ -30,7 +30,7 @@ class ChannelFrame:
     out: NodeOutput
     coverage: np.ndarray | None = None  # (H, W) bool
     depth: np.ndarray | None = None     # (H, W) z-memory where covered (24-bit, smaller is nearer)
-    clock_ps: tuple = (0, 0, 0)         # VISA clock at the frame's start, render end, frame end
+    clock_ps: tuple = (0, 0, 0, 0)      # VISA clock at the frame's start, render end, drained, frame end
 
 
 class FrameDriver:

@@ -25,7 +25,7 @@ import weakref
 
 import numpy as np
 
-from simtime import S_PER_TICK, TICKS_PER_S, to_ticks_array
+from simtime import TICKS_PER_S, to_seconds, to_ticks
 
 from manna.node import MannaNode, node_share, split_faces
 from network.errors import WireError
@@ -42,7 +42,7 @@ from . import alone
 from .frames import RunScene
 from .records import (Delivery, FrameRecord, LinkMessages, NodeFinish, Schedule, UnitResult, local_items,
                       payload_table)
-from .trace import RunFrame, to_ps, trace_end
+from .trace import RunFrame, trace_end
 from .units import assemble, build_units, compositing_sends, depth_part
 
 #: id(mesh) -> (the mesh, {(nodes, node): node_share}): the runs of a study
@@ -252,28 +252,28 @@ class SystemModel:
         res = self.net.simulate(net_in) if len(msgs) else None
         # the link's deliveries; with dedicated setup processors, the batches
         # reach the VISA when set up (RM blocks go past to the RM memories)
-        arrive = np.asarray(res.delivery, np.float64) if res is not None else np.zeros(0)
+        dl_ps = np.asarray(res.delivery_ticks, np.int64) if res is not None else np.zeros(0, np.int64)
+        arrive = dl_ps
         setup = {}
         if self.dedicated and res is not None:
-            arrive = arrive.copy()
-            dl_ps = to_ticks_array(arrive)
+            arrive = dl_ps.copy()
             for c in range(len(self.units)):
                 sel = np.nonzero((msgs.unit == c) & ~msgs.is_rm)[0]
                 sel = sel[np.argsort(dl_ps[sel], kind="stable")]     # FIFO, ties in send order
                 st_ps, en_ps = setupproc.schedule(dl_ps[sel], msgs.count[sel], self.t_set_ps)
-                arrive[sel] = en_ps * S_PER_TICK
+                arrive[sel] = en_ps
                 setup[c] = (sel, st_ps, en_ps)
         arrivals = []
         for c in range(len(self.units)):
             if res is None:
-                arrivals.append((np.zeros(0, np.int64), np.zeros(0)))
+                arrivals.append((np.zeros(0, np.int64), np.zeros(0, np.int64)))
                 continue
             sel = msgs.unit == c
             arrivals.append((ids[sel], arrive[sel]))
-        links = [(n, int(res.link_bytes[n]), float(res.link_busy[n])) for n in self.net.link_names] \
+        links = [(n, int(res.link_bytes[n]), int(res.link_busy_ticks[n])) for n in self.net.link_names] \
             if res is not None else []
         self._frame = {"msgs": msgs, "finish": finish, "net": res, "setup": setup}
-        return Schedule(arrivals, links, float(res.end_time) if res else 0.0)
+        return Schedule(arrivals, links, int(res.end_ticks) if res else 0)
 
     def deliveries(self, f: int, sched: Schedule, units, payloads: dict) -> dict:
         """Per unit of `units`: the scheduled messages in schedule order as
@@ -286,7 +286,7 @@ class SystemModel:
         for c in sorted(units):
             ids, arr = sched.arrivals[c]
             n = min(len(ids), len(arr))
-            ids, arr = ids[:n], np.asarray(arr[:n], np.float64)
+            ids, arr = ids[:n], np.asarray(arr[:n], np.int64)
             pos = np.searchsorted(uk, ids)
             hit = pos < len(uk)
             hit[hit] = uk[pos[hit]] == ids[hit]
@@ -323,7 +323,7 @@ class SystemModel:
                              regs=regs)
         if f == 0:
             st["rm_loads"] += self.startup_loads[c]
-        res = UnitResult(c, st, vn.timeline)
+        res = UnitResult(c, st, vn.timeline, dict(vn.frame_ticks))
         if vn.capture_depth:
             res.depth = depth_part(vn, self.shade)
         if self.decomposition != "channels":
@@ -344,23 +344,24 @@ class SystemModel:
         depth = {c: results[c].depth for c in results if results[c].depth is not None}
         comp, comp_net = {"end_ps": 0, "sends": []}, None
         if self.decomposition == "depth":
-            comp, comp_net = compositing_sends(self.units, {c: to_ps(s["end_s"]) for c, s in chst.items()},
+            comp, comp_net = compositing_sends(self.units, {c: results[c].ticks["end"] for c in chst},
                                                depth, len(self.views), self.net, net,
-                                               to_ps(float(self.cfg["visa"]["t_pixel"])))
+                                               to_ticks(float(self.cfg["visa"]["t_pixel"])))
         # the compositing messages' share of each link it crossed: (bytes, busy s)
         comp_links = {n: (int(comp_net.link_bytes[n]), comp_net.link_busy[n]) for n in comp_net.link_names
                       if comp_net.link_bytes[n]} if comp_net is not None else {}
         manna_end = max((n.finish_s for n in finish), default=0.0)
         visa_end = max((s["end_s"] for s in chst.values()), default=0.0)
-        t = max(manna_end, visa_end, sched.net_end, comp["end_ps"] / TICKS_PER_S)
+        t = max(manna_end, visa_end, to_seconds(sched.net_end_ticks), comp["end_ps"] / TICKS_PER_S)
         self.frame_times.append(t)
         for n in finish:
             self.manna_busy[n.node] += n.finish_s
         for c, s in chst.items():
             self.visa_busy[c] += s["busy_s"]
             self.visa_stall[c] += s["fb_stall_s"]
-        fr_busy = {name: busy for name, _, busy in sched.links}
-        for name, b, busy in sched.links:
+        links = [(name, b, to_seconds(busy)) for name, b, busy in sched.links]
+        fr_busy = {name: busy for name, _, busy in links}
+        for name, b, busy in links:
             self.link_bytes[name] = self.link_bytes.get(name, 0) + b
             self.link_busy[name] = self.link_busy.get(name, 0.0) + busy
         for name, (b, busy) in comp_links.items():
@@ -398,10 +399,10 @@ class SystemModel:
         # the frame's timeline: where its time went, and the trace
         delivered = {c: msgs.to_unit(c) for c in range(len(self.units))}
         timelines = {c: results[c].timeline for c in sorted(results)}
-        link_dlv = net.delivery if net is not None else np.zeros(0)
+        link_dlv = net.delivery_ticks if net is not None else np.zeros(0, np.int64)
         fr = RunFrame(msgs, [[n.node, n.finish_s] for n in finish], net, timelines, delivered,
                       self.unames, link_dlv, setup, comp, comp_net)
-        split = fr.split({c: to_ps(s["fb_stall_s"]) for c, s in chst.items()})
+        split = fr.split({c: results[c].ticks["fb_stall"] for c in chst})
         if self.trace is not None and self.trace.traced(f):
             fr.trace(self.trace, f, self._t_ps, self._links_seen, split)
             if f + 1 == self.trace.frames.stop:

@@ -132,7 +132,8 @@ for _k, _s in {
     # view_sets: [[node, [parameter sets per view]]] (polygons, each view's once)
     "descriptors": {"rows": (dict, _desc_rows), "ready": (dict, _f64_vector), "manna": (list, None),
                     "view_sets": (list, None)},
-    "schedule": {"channels": (list, None), "links": (list, None), "net_end": (float, None)},
+    # times in int64 ticks (simtime): arrivals, each link's busy time, the network's end
+    "schedule": {"channels": (list, None), "links": (list, None), "net_end_ticks": _int},
     "result": {"channels": (list, None)},
 }.items():
     if _k not in wire.registered_kinds():
@@ -277,9 +278,15 @@ def decode_descriptors(data: bytes, r: int, n_nodes: int, n_units: int, n_views:
 
 
 def encode_schedule(s: "Schedule") -> bytes:
+    """The network model's schedule; its times int64 ticks (simtime)."""
     return encode_envelope("schedule", 0, {
-        "channels": [[wire.pack_array(ids), wire.pack_array(arr)] for ids, arr in s.arrivals],
-        "links": [[n, b, busy] for n, b, busy in s.links], "net_end": s.net_end})
+        "channels": [[wire.pack_array(ids), wire.pack_array(np.asarray(arr, np.int64))] for ids, arr in s.arrivals],
+        "links": [[n, int(b), int(busy)] for n, b, busy in s.links], "net_end_ticks": int(s.net_end_ticks)})
+
+
+def _tick(v) -> bool:
+    """A virtual time on the wire: an int of ticks in [0, HORIZON_TICKS)."""
+    return type(v) is int and 0 <= v < HORIZON_TICKS
 
 
 def decode_schedule(data: bytes, n_units: int) -> "Schedule":
@@ -291,20 +298,18 @@ def decode_schedule(data: bytes, n_units: int) -> "Schedule":
     arrivals = []
     for c in ch:
         ids, arr = wire.unpack_array(c[0], who), wire.unpack_array(c[1], who)
-        if ids.dtype != np.int64 or arr.dtype != np.float64 or ids.shape != arr.shape or ids.ndim != 1:
-            raise _bad(who, "schedule ids and arrival times do not match")
-        if not (np.isfinite(arr).all() and (arr >= 0).all() and (arr < HORIZON_TICKS * TICK).all()):
+        if ids.dtype != np.int64 or arr.dtype != np.int64 or ids.shape != arr.shape or ids.ndim != 1:
+            raise _bad(who, "schedule ids and arrival times (int64 ticks) do not match")
+        if not ((arr >= 0).all() and (arr < HORIZON_TICKS).all()):
             raise _bad(who, "schedule arrival time out of range")
         arrivals.append((ids, arr))
-    net_end = sched["net_end"]
-    if not (isinstance(net_end, (int, float)) and not isinstance(net_end, bool)
-            and math.isfinite(net_end) and net_end >= 0):
+    net_end = sched["net_end_ticks"]
+    if not _tick(net_end):
         raise _bad(who, "bad network end time")
     # a link is busy within the frame's network time (a frame's per-frame
-    # bottleneck reads these; rounding slack of the summed transfer times)
+    # bottleneck reads these)
     if not all(isinstance(l, list) and len(l) == 3 and type(l[0]) is str and type(l[1]) is int
-               and l[1] >= 0 and isinstance(l[2], (int, float)) and not isinstance(l[2], bool)
-               and math.isfinite(l[2]) and 0 <= l[2] <= net_end * (1 + 1e-9) + 1e-15 for l in links):
+               and l[1] >= 0 and _tick(l[2]) and l[2] <= net_end for l in links):
         raise _bad(who, "bad link statistics in the schedule")
     return Schedule(arrivals, [tuple(l) for l in links], net_end)
 
@@ -314,14 +319,16 @@ def decode_schedule(data: bytes, n_units: int) -> "Schedule":
 _STAT_KEYS = {k for k, (by, _) in CHANNEL_KEYS.items() if by in ("both", "run")}
 STAT_TIMES = tuple(sorted(k for k in _STAT_KEYS if k.endswith("_s")))
 STAT_COUNTS = tuple(sorted(_STAT_KEYS - set(STAT_TIMES)))
+#: and its times as the model reads them, int ticks (visa.node.VisaNode.frame_ticks)
+RESULT_TICKS = ("end", "busy", "fb_stall", "texture_stall", "fcm_init", "pipeline_drain")
 
 
 def encode_results(rank: int, results: list) -> bytes:
     """A rank's VISAs' frame results ([UnitResult])."""
     out = []
     for u in results:
-        res = {"channel": u.unit, "stats": u.stats, "image": None, "planes": list(u.planes),
-               "timeline": wire.pack_array(u.timeline)}
+        res = {"channel": u.unit, "stats": u.stats, "ticks": {k: int(v) for k, v in u.ticks.items()},
+               "image": None, "planes": list(u.planes), "timeline": wire.pack_array(u.timeline)}
         if u.planes:
             res["image"] = np.ascontiguousarray(u.image).tobytes()
         if u.depth is not None:
@@ -387,6 +394,10 @@ def decode_results(data: bytes, r: int, n_units: int, shape: tuple, n_deliveries
                 raise _bad(who, f"channel result without a valid {k}")
         if st["busy_s"] > st["end_s"]:
             raise _bad(who, "channel result busy for longer than its frame")
+        ticks = c.get("ticks")
+        if not (isinstance(ticks, dict) and set(ticks) == set(RESULT_TICKS)
+                and all(_tick(v) for v in ticks.values()) and ticks["busy"] <= ticks["end"]):
+            raise _bad(who, f"channel result without valid times in ticks ({', '.join(RESULT_TICKS)})")
         pl = c["planes"]
         if not all(type(x) is int and 0 <= x < 3 for x in pl) or len(set(pl)) != len(pl):
             raise _bad(who, "bad image planes in a channel result")
@@ -396,7 +407,7 @@ def decode_results(data: bytes, r: int, n_units: int, shape: tuple, n_deliveries
         ci = c["channel"]
         tl = wire.unpack_array(c["timeline"], who)
         _check_timeline(who, tl, n_deliveries[ci])
-        u = UnitResult(ci, st, tl)
+        u = UnitResult(ci, st, tl, ticks)
         if img is not None:
             u.planes, u.image = list(pl), np.frombuffer(img, np.uint8).reshape(h, w, len(pl))
         if ci in depth_units:

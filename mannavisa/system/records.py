@@ -79,17 +79,18 @@ class NodeFinish:
 @dataclass
 class Schedule:
     """The network model's answer for a frame: per VISA, the ids of its
-    messages (LinkMessages.ids) and when each reaches it (s; after the
-    dedicated setup processor, if any); per link, bytes and busy time."""
-    arrivals: list          # per unit: (ids int64, arrival float64 s)
-    links: list             # [(name, bytes, busy s)]
-    net_end: float          # s, when the last message left the network
+    messages (LinkMessages.ids) and when each reaches it (after the
+    dedicated setup processor, if any); per link, bytes and busy time.
+    Times in integer ticks (simtime), as the network model keeps them."""
+    arrivals: list          # per unit: (ids int64, arrival int64 ticks)
+    links: list             # [(name, bytes, busy ticks)]
+    net_end_ticks: int      # when the last message left the network
 
 
 @dataclass
 class Delivery:
     """What reaches one VISA in a frame, as columns in schedule order."""
-    arrival: np.ndarray     # float64 s
+    arrival: np.ndarray     # int64 ticks
     is_rm: np.ndarray       # bool
     stream: np.ndarray      # int64, index into streams (batches)
     start: np.ndarray       # int64, first parameter set of a batch in its stream
@@ -115,14 +116,17 @@ class DepthPart:
 class UnitResult:
     """One VISA's frame: its statistics (stats.json channel keys), the
     image planes it reports, its timeline (visa.node TIMELINE_COLUMNS) and,
-    under depth compositing, its DepthPart."""
+    under depth compositing, its DepthPart.  ticks: the frame's times as
+    the model reads them, integer ticks (visa.node.VisaNode.frame_ticks:
+    end, busy, fb_stall, ...); the stats' ``_s`` are for reporting only."""
     unit: int
     stats: dict
     timeline: np.ndarray
+    ticks: dict = field(default_factory=dict)
     planes: list = field(default_factory=list)
     image: np.ndarray | None = None     # (H, W, len(planes)) uint8
     depth: DepthPart | None = None
-    clock_ps: tuple | None = None       # VISA alone: (start, render end, frame end) on the unit's clock
+    clock_ps: tuple | None = None       # VISA alone: (start, render end, drained, frame end), unit's clock
 
 
 @dataclass

@@ -30,7 +30,7 @@ from pathlib import Path
 
 import numpy as np
 
-from simtime import TICKS_PER_S, TICKS_PER_US, to_ticks
+from simtime import TICKS_PER_US, to_ticks, to_ticks_array
 
 from network.model.topology import natural_key
 from visa.node import TL_DRAIN, TL_FCM_INIT, TL_RM_LOAD, TL_TRIANGLES, TL_WAIT
@@ -44,7 +44,6 @@ from ..stats import SPLIT_KEYS
 GZIP_EVENTS = 100_000
 GZIP_LEVEL = 6            # zlib's default: 1 would save a second of 2.3 for a 38 % larger file
 
-PS_PER_S = TICKS_PER_S
 PS_PER_US = TICKS_PER_US
 
 # trace processes, in display order; a new kind of resource picks an
@@ -56,9 +55,6 @@ GROUP_ORDER = {FRAMES: 10, MANNA: 20, LINKS: 30, SETUP: 35, VISA: 40, COMPOSE: 4
 VISA_SLICE = {TL_TRIANGLES: "triangles", TL_WAIT: "wait for data", TL_RM_LOAD: "RM load",
               TL_DRAIN: "RGB pipeline drain", TL_FCM_INIT: "Z-filter init"}
 
-
-
-to_ps = to_ticks      # a virtual time in seconds as the integer picoseconds it came from
 
 
 def parse_frames(spec: str | None, frames: int) -> range:
@@ -260,19 +256,20 @@ class RunFrame:
 
     def __init__(self, msgs, manna, net, timelines, delivered, names, link_dlv=None,
                  setup=None, compose=None, compose_net=None):
-        """link_dlv: each message's delivery by the links (s; before a
+        """link_dlv: each message's delivery by the links (ticks; before a
         dedicated setup processor); setup: {VISA: (messages, start ps, end
         ps)} of its setup processor's batches; compose: the depth
         compositing's sends (system.units.compositing_sends) and
         compose_net the network model's result for them."""
         self.compose_net = compose_net
         self.msgs = msgs
-        self.dlv_ps = (np.rint(np.asarray(link_dlv, np.float64) * PS_PER_S).astype(np.int64)
+        self.dlv_ps = (np.asarray(link_dlv, np.int64)
                        if link_dlv is not None and len(link_dlv) == len(msgs) else None)
         self.setup = setup or {}
         self.compose = compose or {"end_ps": 0, "sends": []}
-        self.ready_ps = np.rint(np.asarray(msgs.ready_s, np.float64) * PS_PER_S).astype(np.int64)
-        self.manna = {int(k): to_ps(fin) for k, fin in manna}
+        # MANNA's cost model times in seconds (manna.node): to ticks here
+        self.ready_ps = to_ticks_array(msgs.ready_s)
+        self.manna = {int(k): to_ticks(fin) for k, fin in manna}
         self.net = net
         self.timelines = timelines            # channel -> (K, 5) int64
         self.delivered = delivered            # channel -> row index of each delivery
@@ -441,23 +438,22 @@ class RunFrame:
 
 def trace_render_frame(tr: Trace, f: int, channels):
     """One frame of `mannavisa render`: channels [(name, (start, render
-    end, frame end) ps of the VISA clock, stats)].  The driver hands each
+    end, pipeline drained, frame end) ps of the VISA clock, stats)].  The driver hands each
     VISA the whole frame's parameter sets at once (no network, no MANNA
     timing): one triangle slice and the Z-filter init per channel; its RM
     loads take no modeled time (instants).  Each VISA's clock runs on from
     frame to frame; the frame ends when the last VISA is done."""
-    for i, (name, (a, b, c), st) in enumerate(channels):
+    for i, (name, (a, b, d, c), st) in enumerate(channels):
         track = f"visa{i} ({name})"
         tr.track(VISA, track, key=(i,))
         tr.slice(VISA, track, f"frame {f}", a, c)
         tr.slice(VISA, track, "triangles", a, b, {"parameter_sets": int(st.get("parameter_sets", 0))})
-        d = b + to_ps(st.get("pipeline_drain_s", 0.0))
         tr.slice(VISA, track, "RGB pipeline drain", b, d)
         tr.slice(VISA, track, "Z-filter init", d, c, {"entries": int(st.get("fcm_init_entries", 0))})
         if st.get("rm_entries_loaded"):
             tr.instant(VISA, track, "RM load", a, {"entries": int(st["rm_entries_loaded"])})
-    start = max(a for _, (a, _b, _c), _s in channels)
-    end = max(c for _, (_a, _b, c), _s in channels)
+    start = max(a for _, (a, *_x), _s in channels)
+    end = max(c for _, (*_x, c), _s in channels)
     tr.slice(FRAMES, "frames", f"frame {f}", start, end,
              {"parameter_sets": int(sum(st.get("parameter_sets", 0) for *_x, st in channels))})
 
