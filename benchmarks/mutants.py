@@ -301,8 +301,8 @@ MUTANTS: list[Mutant] = [
     M("depth", "mannavisa/system/units.py", "rdy.append(max(end_ps[c], end_ps[c0], free))",
       "rdy.append(max(end_ps[c], free))",
       "compositing: a sender does not wait for the compositing VISA to finish its own triangles", DEPTH),
-    M("dedicated", "mannavisa/system/model.py", "arrive[sel] = en_ps * S_PER_TICK",
-      "arrive[sel] = st_ps * S_PER_TICK",
+    M("dedicated", "mannavisa/system/model.py", "arrive[sel] = en_ps",
+      "arrive[sel] = st_ps",
       "the VISA takes a batch when its setup starts, not when it ends", DEDICATED),
 ]
 
