@@ -22,10 +22,10 @@ from __future__ import annotations
 
 import numpy as np
 
+from simtime import S_PER_TICK, to_seconds
+
 from . import paramset, texture
 from .errors import ParamsetError
-from simtime import S_PER_TICK
-
 from .renderer import VisaRenderer
 from .state import as_float
 
@@ -177,12 +177,12 @@ class VisaNode:
                    [TL_FCM_INIT, t_drained, r.t, st["fcm_init_entries"], -1]])
         self.timeline = np.concatenate([np.asarray(x, np.int64).reshape(-1, TIMELINE_COLUMNS) for x in tl])
         self.frame_ticks = {"end": int(r.t), "busy": int(busy), **r.frame_ticks}
-        st["end_s"] = r.t * S_PER_TICK
-        st["busy_s"] = busy * S_PER_TICK
+        st["end_s"] = to_seconds(r.t)
+        st["busy_s"] = to_seconds(busy)
         st["rm_loads"] = n_loaded
         st["rm_reloads"] = n_reloaded
         st["rm_phases"] = max(int(n_phases), 1)
-        self.busy += busy * S_PER_TICK
+        self.busy += to_seconds(busy)
         self.stall += st["fb_stall_s"]
         return st
 

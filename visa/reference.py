@@ -44,7 +44,7 @@ from .shading import EXTENDED_MODES, MODE_FAST_PHONG, MODE_GOURAUD, MODE_PHONG, 
 from .zfilter import ZFilter
 
 RM_SLOTS = 8
-from simtime import S_PER_TICK as PS  # seconds per tick (1 ps)
+from simtime import to_seconds, to_ticks
 #: Gouraud: the RGB pipeline carries lightness R, G, B as s1.30; the HLS
 #: table is addressed by its top 12 fraction bits, rounded, clamped.
 GOURAUD_SHIFT = fx.N_FRAC_BITS - fx.RM_BITS
@@ -199,10 +199,10 @@ class ReferenceVisa:
         self.layout = v["paramset_layout"]
         self.local_viewer = bool(v["local_viewer"])
         self.sequence = v["bank_sequence"]
-        self.t_tri = int(round(float(v["t_triangle"]) / PS))
-        self.t_scan = int(round(float(v["t_scanline"]) / PS))
-        self.t_pix = int(round(float(v["t_pixel"]) / PS))
-        self.t_fbw = int(round(float(v["t_fb_write"]) / PS))
+        self.t_tri = to_ticks(float(v["t_triangle"]))
+        self.t_scan = to_ticks(float(v["t_scanline"]))
+        self.t_pix = to_ticks(float(v["t_pixel"]))
+        self.t_fbw = to_ticks(float(v["t_fb_write"]))
         self.t_bank = BANKS * self.t_fbw
         self.bus_free = 0
         # per bank: completion times of the writes its controller holds
@@ -216,7 +216,7 @@ class ReferenceVisa:
         self.si_t = 0
         self.si_taken = [0] * int(v["si_fifo_depth"])
         self.si_head = 0
-        self.t_zc = int(round(float(v["t_zcompare"]) / PS))
+        self.t_zc = to_ticks(float(v["t_zcompare"]))
         self.rgb_stages = int(v["rgb_stages"])
         self.lights, self.lcols, self.mat = [], [], [0.0, 0.0, 0.0, 0.0]
         if lighting is not None:
@@ -233,7 +233,7 @@ class ReferenceVisa:
         # the texture unit (visa.texture)
         self.tex = texture.TextureMemory(cfg)
         self.tex_affine = v.get("texture_interp", "perspective") == "affine"
-        self.t_texel = int(round(float(v.get("t_texel", v["t_pixel"])) / PS))
+        self.t_texel = to_ticks(float(v.get("t_texel", v["t_pixel"])))
         self.tex_stall_ps = 0
 
     # -- host interface -------------------------------------------------
@@ -305,9 +305,9 @@ class ReferenceVisa:
         self.si_t = self.t
         self.fb.swap()
         st = dict(self.counts)
-        st.update({"fb_stall_s": self.stall_ps * PS, "texture_stall_s": self.tex_stall_ps * PS,
+        st.update({"fb_stall_s": to_seconds(self.stall_ps), "texture_stall_s": to_seconds(self.tex_stall_ps),
                    "fcm_init_entries": init_entries,
-                   "fcm_init_s": init_entries * self.t_pix * PS, "pipeline_drain_s": drain * PS,
+                   "fcm_init_s": to_seconds(init_entries * self.t_pix), "pipeline_drain_s": to_seconds(drain),
                    "rm_entries_loaded": self.rm_entries_loaded})
         self.counts = dict.fromkeys(COUNTER_KEYS, 0)
         self.stall_ps = 0

@@ -30,7 +30,7 @@ _NO_TOFF = np.zeros((0, 2), np.int64)
 _NO_TPL = np.zeros((0, 3, 3), np.int64)
 
 RM_SLOTS = 8
-from simtime import S_PER_TICK as PS  # seconds per tick (1 ps)
+from simtime import to_seconds, to_ticks
 
 
 class VisaRenderer:
@@ -56,10 +56,10 @@ class VisaRenderer:
         self.layout = v["paramset_layout"]
         self.local_viewer = bool(v["local_viewer"])
         self.bank_plain = SEQUENCES[v["bank_sequence"]] == 1
-        self.t_tri = int(round(float(v["t_triangle"]) / PS))
-        self.t_scan = int(round(float(v["t_scanline"]) / PS))
-        self.t_pix = int(round(float(v["t_pixel"]) / PS))
-        self.t_fbw = int(round(float(v["t_fb_write"]) / PS))
+        self.t_tri = to_ticks(float(v["t_triangle"]))
+        self.t_scan = to_ticks(float(v["t_scanline"]))
+        self.t_pix = to_ticks(float(v["t_pixel"]))
+        self.t_fbw = to_ticks(float(v["t_fb_write"]))
         self.t_bank = BANKS * self.t_fbw
         self.bank_fifo = int(v["bank_fifo"])
         self.bank_ring = np.zeros((8, self.bank_fifo), np.int64)
@@ -70,7 +70,7 @@ class VisaRenderer:
         self.t_si = int(v["si_clocks_per_scanline"]) * self.t_pix
         self.si_ring = np.zeros(int(v["si_fifo_depth"]), np.int64)
         self.si_state = np.zeros(2, np.int64)
-        self.t_zc = int(round(float(v["t_zcompare"]) / PS))
+        self.t_zc = to_ticks(float(v["t_zcompare"]))
         self.rgb_stages = int(v["rgb_stages"])
         self.shade = bool(shade)
         self.counters = np.zeros(N_COUNTERS, np.int64)
@@ -91,7 +91,7 @@ class VisaRenderer:
         # textures from the start (loaded with the config, like the tables)
         self.tex = texture.TextureMemory(cfg)
         self.tex_affine = v.get("texture_interp", "perspective") == "affine"
-        self.t_texel = int(round(float(v.get("t_texel", v["t_pixel"])) / PS))
+        self.t_texel = to_ticks(float(v.get("t_texel", v["t_pixel"])))
 
     # -- host interface -------------------------------------------------
     @property
@@ -297,14 +297,14 @@ class VisaRenderer:
             "pixels_screened": int(c[C_SCREENED]),
             "z_comparisons": int(c[C_ZCMP]),
             "z_comparisons_skipped": int(c[C_ZSKIP]),
-            "fb_stall_s": int(c[C_STALL_PS]) * PS,
+            "fb_stall_s": to_seconds(int(c[C_STALL_PS])),
             "fcm_init_entries": init_entries,
-            "fcm_init_s": init_entries * self.t_pix * PS,
-            "pipeline_drain_s": drain * PS,
+            "fcm_init_s": to_seconds(init_entries * self.t_pix),
+            "pipeline_drain_s": to_seconds(drain),
             "rm_entries_loaded": self.rm_entries_loaded,
             "rm_cells_addressed": int(self.rm_touch.sum()),
             "texels_fetched": int(c[C_TEXELS]),
-            "texture_stall_s": int(c[C_TEX_STALL_PS]) * PS,
+            "texture_stall_s": to_seconds(int(c[C_TEX_STALL_PS])),
         }
         self.rm_touch[:] = 0
         self.counters[:] = 0

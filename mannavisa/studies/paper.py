@@ -20,12 +20,14 @@ from pathlib import Path
 
 import numpy as np
 
+from simtime import to_seconds
+
 from manna.costmodel import MannaCost
 from manna.node import RM_HEADER, RM_WORD
 from network.host.transport import InprocTransport
 from network.model.topology import Topology
 from visa import paramset
-from visa.renderer import PS, VisaRenderer
+from visa.renderer import VisaRenderer
 from visa.normal_shader import atan_table, normal_initializer, rm_address
 from visa.scanline import pixel_coordinate_calculator, scanline_initializer
 
@@ -258,7 +260,7 @@ def render_packed(cfg: dict, packed) -> dict:
     vr.begin_frame()
     vr.render(packed)
     st = vr.end_frame()
-    st["visa_time_s"] = vr.t * PS
+    st["visa_time_s"] = to_seconds(vr.t)
     return st
 
 

@@ -31,7 +31,7 @@ import numpy as np
 
 from manna.node import BLOCK, MannaNode, node_share
 from manna.reflectance import lazy_entries, reflectance_maps
-from simtime import S_PER_TICK
+from simtime import to_seconds
 
 from ..stats import TRIANGLE_KEYS
 from .records import FrameRecord, UnitResult, stream_of
@@ -170,7 +170,7 @@ def _unit(model, f, fs, c, vn, nodes, tables, manna_s) -> UnitResult:
     cst["rm_loads"] = early + st["rm_loads"]
     cst["rm_reloads"] = st["rm_reloads"]
     cst["rm_phases"] = plan.n_phases
-    cst["visa_time_s"] = r.t * S_PER_TICK
+    cst["visa_time_s"] = to_seconds(r.t)
     cst["wall_s"] = time.perf_counter() - t0 + manna_s
     res = UnitResult(c, cst, vn.timeline, dict(vn.frame_ticks))
     if vn.capture_depth:
