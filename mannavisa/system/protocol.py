@@ -327,7 +327,7 @@ def encode_results(rank: int, results: list) -> bytes:
     """A rank's VISAs' frame results ([UnitResult])."""
     out = []
     for u in results:
-        res = {"channel": u.unit, "stats": u.stats, "ticks": {k: int(v) for k, v in u.ticks.items()},
+        res = {"channel": u.unit, "stats": u.stats, "ticks": dict(u.ticks),
                "image": None, "planes": list(u.planes), "timeline": wire.pack_array(u.timeline)}
         if u.planes:
             res["image"] = np.ascontiguousarray(u.image).tobytes()
