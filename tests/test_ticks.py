@@ -1,11 +1,12 @@
 """Virtual time travels between the models and on the wire as integer
 ticks (simtime; issue 22, item 5): no float round trip.
 
-* the records between roles hold ints: a frame's Schedule (arrivals,
-  link busy times, the network's end) and each VISA's UnitResult.ticks,
+* the records between roles hold ints: the link messages' ready times,
+  a frame's Schedule (arrivals, link busy times, the network's end) and
+  each VISA's UnitResult.ticks,
   and the seconds of stats.json are those ticks times S_PER_TICK;
 * a time past 2^53 ticks, which float64 seconds cannot hold to the tick,
-  survives exactly: on the wire (schedule, results), into the network
+  survives exactly: on the wire (descriptors, schedule, results), into the network
   model (ready_ticks) and into a VISA's frame (arrival ticks);
 * float times where the schema says ticks are refused.
 """
@@ -19,7 +20,8 @@ import runutil as U
 from mannavisa.config import load_config
 from mannavisa.system import protocol
 from mannavisa.system.model import SystemModel
-from mannavisa.system.records import Schedule, UnitResult
+from mannavisa.stats import TRIANGLE_KEYS
+from mannavisa.system.records import LinkMessages, NodeFinish, Schedule, UnitResult
 from network.errors import WireError
 from network.host import wire
 from network.model.links import NetworkModel
@@ -141,3 +143,21 @@ def test_a_result_without_its_ticks_is_refused():
         with pytest.raises(WireError):
             protocol.decode_results(protocol.encode_results(0, [UnitResult(0, u.stats, u.timeline, ticks)]),
                                     0, 1, m.shape, n_dl, set(), True)
+
+
+def test_descriptors_carry_ready_ticks():
+    rows = np.array([[0, 0, 0, 100, 1, 0, 0], [0, 1, 0, 100, 1, 0, 0]], np.int64)
+    msgs = LinkMessages.from_table(rows, np.array([3, BIG], np.int64))
+    fin = [NodeFinish(0, 1e-3, [2], [[0] * len(TRIANGLE_KEYS)])]
+    back, f2 = protocol.decode_descriptors(protocol.encode_descriptors(0, msgs, fin), 0, 1, 1, 1)
+    assert back.ready_ticks.dtype == np.int64 and back.ready_ticks.tolist() == [3, BIG]
+    assert f2[0].finish_s == 1e-3
+    secs = LinkMessages.from_table(rows, np.array([3, BIG]) * S_PER_TICK)   # seconds where ticks are due
+    with pytest.raises(ValueError, match="ready_ticks"):
+        protocol.encode_descriptors(0, secs, fin)
+    body = {"rows": wire.pack_array(rows), "ready_ticks": wire.pack_array(secs.ready_ticks),
+            "manna": [[0, 1e-3]], "view_sets": [[0, [2], [[0] * len(TRIANGLE_KEYS)]]]}
+    raw = msgpack.packb({"magic": wire.MAGIC, "v": wire.SCHEMA_VERSION, "kind": "descriptors", "src": 0,
+                         "body": body}, use_bin_type=True)
+    with pytest.raises(WireError, match="ready_ticks"):
+        protocol.decode_descriptors(raw, 0, 1, 1, 1)

@@ -21,7 +21,7 @@ from network.host.transport import InprocTransport
 from network.model.links import NetworkModel
 from network.model.topology import Topology
 from visa.node import TL_FCM_INIT, TL_RM_LOAD, TL_TRIANGLES, TL_WAIT
-from visa.renderer import PS
+from simtime import S_PER_TICK as PS
 
 needs_mpiexec = pytest.mark.skipif(not U.mpiexec().exists(), reason="bundled mpiexec not installed")
 

@@ -25,7 +25,7 @@ import weakref
 
 import numpy as np
 
-from simtime import TICKS_PER_S, to_seconds, to_ticks
+from simtime import TICKS_PER_S, to_seconds, to_ticks, to_ticks_array
 
 from manna.node import MannaNode, node_share, split_faces
 from network.errors import WireError
@@ -247,7 +247,7 @@ class SystemModel:
         visa_names = np.array([f"visa{c}" for c in range(len(self.units))], object)
         net_in = {"msg_id": ids, "src": node_names[msgs.node].tolist(),
                   "dst": visa_names[msgs.unit].tolist(), "nbytes": msgs.nbytes,
-                  "ready_time": msgs.ready_s, "order_key": np.stack([msgs.node, msgs.seq], 1),
+                  "ready_ticks": msgs.ready_ticks, "order_key": np.stack([msgs.node, msgs.seq], 1),
                   "src_id": msgs.node, "dst_id": msgs.unit}
         res = self.net.simulate(net_in) if len(msgs) else None
         # the link's deliveries; with dedicated setup processors, the batches
@@ -563,16 +563,17 @@ def _shared_link(bott: str, busy: dict, compositing: dict) -> str:
 
 
 def message_rows(tables, wire_len: dict | None = None):
-    """The (N, 7) link-message table and ready times of nodes' MessageTables
-    [(node, table)], in node order; wire_len: {node: envelope bytes per
-    seq} (the executor's measure; none in this process)."""
+    """The (N, 7) link-message table and ready times (int64 ticks: MANNA's
+    cost model times in seconds, rounded to ticks once, here) of nodes'
+    MessageTables [(node, table)], in node order; wire_len: {node: envelope
+    bytes per seq} (the executor's measure; none in this process)."""
     rows, ready = [], []
     for node, t in tables:
         wl = wire_len.get(node.id) if wire_len else None
         rows.append(np.stack([np.full(len(t.seq), node.id, np.int64), t.seq, t.channel, t.nbytes,
                               t.count, t.is_rm.astype(np.int64),
                               wl if wl is not None else np.zeros(len(t.seq), np.int64)], 1))
-        ready.append(t.ready)
+        ready.append(to_ticks_array(t.ready))
     if not rows:
-        return np.zeros((0, 7), np.int64), np.zeros(0)
+        return np.zeros((0, 7), np.int64), np.zeros(0, np.int64)
     return np.concatenate(rows), np.concatenate(ready)

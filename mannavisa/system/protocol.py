@@ -94,12 +94,12 @@ def _desc_rows(v, body):
     return err or True
 
 
-def _f64_vector(v, body):
+def _i64_vector(v, body):
     try:
         a = wire.unpack_array(v)
     except WireError as e:
         return user_message(e).split(": ", 1)[-1]
-    return (a.dtype == np.float64 and a.ndim == 1) or f"expected a float64 vector, got {a.dtype} {a.shape}"
+    return (a.dtype == np.int64 and a.ndim == 1) or f"expected an int64 vector, got {a.dtype} {a.shape}"
 
 
 def _side_len(v, body):
@@ -128,9 +128,10 @@ for _k, _s in {
     "rm_block": {"frame": _int, "channel": _int, "node": _int, "seq": _int,
                  "n_maps": _int, "rm_size": _int, "data": (bytes, _rm_len)},
     "bundle": {"items": (list, None)},
-    # rows: node, seq, channel, bytes, count, is_rm, wire bytes; ready: s
+    # rows: node, seq, channel, bytes, count, is_rm, wire bytes; ready_ticks: int64 ticks;
+    # manna: [[node, finish s]] (MANNA's cost model keeps float seconds)
     # view_sets: [[node, [parameter sets per view]]] (polygons, each view's once)
-    "descriptors": {"rows": (dict, _desc_rows), "ready": (dict, _f64_vector), "manna": (list, None),
+    "descriptors": {"rows": (dict, _desc_rows), "ready_ticks": (dict, _i64_vector), "manna": (list, None),
                     "view_sets": (list, None)},
     # times in int64 ticks (simtime): arrivals, each link's busy time, the network's end
     "schedule": {"channels": (list, None), "links": (list, None), "net_end_ticks": _int},
@@ -234,7 +235,7 @@ def encode_descriptors(rank: int, msgs: "LinkMessages", finish: list) -> bytes:
     """A rank's link messages of the frame (their table and ready times),
     its MANNA nodes' finish times and parameter sets per view."""
     return encode_envelope("descriptors", rank, {
-        "rows": wire.pack_array(msgs.table()), "ready": wire.pack_array(np.asarray(msgs.ready_s, np.float64)),
+        "rows": wire.pack_array(msgs.table()), "ready_ticks": wire.pack_array(msgs.ready_ticks),
         "manna": [[n.node, n.finish_s] for n in finish],
         "view_sets": [[n.node, n.view_sets, n.triangles] for n in finish]})
 
@@ -244,19 +245,18 @@ def decode_descriptors(data: bytes, r: int, n_nodes: int, n_units: int, n_views:
     network model uses them."""
     who = f"rank {r}"
     b = decode_envelope(data, "descriptors", who).body
-    rows, ready = wire.unpack_array(b["rows"], who), wire.unpack_array(b["ready"], who)
+    rows, ready = wire.unpack_array(b["rows"], who), wire.unpack_array(b["ready_ticks"], who)
     manna, view_sets = b["manna"], b.get("view_sets")
     if rows.dtype != np.int64 or rows.ndim != 2 or rows.shape[1] != len(MESSAGE_COLUMNS):
         raise _bad(who, f"descriptor table of shape {rows.shape}, expected (N, 7)")
-    if ready.dtype != np.float64 or ready.shape != (len(rows),):
+    if ready.dtype != np.int64 or ready.shape != (len(rows),):
         raise _bad(who, "descriptor ready times do not match the table")
     if len(rows) and ((rows[:, 0] < 0).any() or (rows[:, 0] >= n_nodes).any() or (rows[:, 1] < 0).any()
                       or (rows[:, 1] >= (1 << 24)).any() or (rows[:, 2] < 0).any()
                       or (rows[:, 2] >= n_units).any() or (rows[:, 3:7] < 0).any()
                       or (rows[:, [3, 6]] > wire.MAX_ENVELOPE_BYTES).any()
                       or not np.isin(rows[:, 5], (0, 1)).all()
-                      or not (np.isfinite(ready).all() and (ready >= 0).all()
-                              and (ready < HORIZON_TICKS * TICK).all())):
+                      or not ((ready >= 0).all() and (ready < HORIZON_TICKS).all())):
         raise _bad(who, "descriptor with a node, channel, size or time out of range")
     if not all(isinstance(m, list) and len(m) == 2 and type(m[0]) is int and 0 <= m[0] < n_nodes
                and isinstance(m[1], (int, float)) and not isinstance(m[1], bool)

@@ -30,17 +30,17 @@ class LinkMessages:
     count: np.ndarray       # int64, parameter sets (a batch) or RM entries (a map block)
     is_rm: np.ndarray       # bool, a reflectance-map block
     wire_bytes: np.ndarray  # int64, bytes of the envelope that carried it (host side)
-    ready_s: np.ndarray     # float64, virtual seconds from the frame's start
+    ready_ticks: np.ndarray  # int64, virtual time from the frame's start (simtime ticks)
 
     @classmethod
-    def from_table(cls, rows: np.ndarray, ready: np.ndarray) -> "LinkMessages":
+    def from_table(cls, rows: np.ndarray, ready_ticks: np.ndarray) -> "LinkMessages":
         c = {n: rows[:, i] for i, n in enumerate(MESSAGE_COLUMNS)}
         c["is_rm"] = c["is_rm"] != 0
-        return cls(**c, ready_s=ready)
+        return cls(**c, ready_ticks=ready_ticks)
 
     @classmethod
     def empty(cls) -> "LinkMessages":
-        return cls.from_table(np.zeros((0, len(MESSAGE_COLUMNS)), np.int64), np.zeros(0))
+        return cls.from_table(np.zeros((0, len(MESSAGE_COLUMNS)), np.int64), np.zeros(0, np.int64))
 
     def table(self) -> np.ndarray:
         """(N, 7) int64 in MESSAGE_COLUMNS order."""
@@ -58,7 +58,7 @@ class LinkMessages:
 
     def sorted(self) -> "LinkMessages":
         order = np.lexsort((self.seq, self.node))
-        return LinkMessages(*(getattr(self, n)[order] for n in (*MESSAGE_COLUMNS, "ready_s")))
+        return LinkMessages(*(getattr(self, n)[order] for n in (*MESSAGE_COLUMNS, "ready_ticks")))
 
     def to_unit(self, c: int) -> np.ndarray:
         """Row indices of the messages for VISA c, in table order."""

@@ -30,7 +30,7 @@ from pathlib import Path
 
 import numpy as np
 
-from simtime import TICKS_PER_US, to_ticks, to_ticks_array
+from simtime import TICKS_PER_US, to_ticks
 
 from network.model.topology import natural_key
 from visa.node import TL_DRAIN, TL_FCM_INIT, TL_RM_LOAD, TL_TRIANGLES, TL_WAIT
@@ -267,8 +267,8 @@ class RunFrame:
                        if link_dlv is not None and len(link_dlv) == len(msgs) else None)
         self.setup = setup or {}
         self.compose = compose or {"end_ps": 0, "sends": []}
-        # MANNA's cost model times in seconds (manna.node): to ticks here
-        self.ready_ps = to_ticks_array(msgs.ready_s)
+        self.ready_ps = np.asarray(msgs.ready_ticks, np.int64)
+        # MANNA's finish times: its cost model's seconds (manna.node), to ticks here
         self.manna = {int(k): to_ticks(fin) for k, fin in manna}
         self.net = net
         self.timelines = timelines            # channel -> (K, 5) int64
