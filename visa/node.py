@@ -22,7 +22,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from simtime import S_PER_TICK, to_seconds
+from simtime import to_seconds
 
 from . import paramset, texture
 from .errors import ParamsetError
@@ -55,16 +55,16 @@ class VisaNode:
         self.frame_ticks = {}
 
     def frame(self, items, next_slot: int = 3) -> dict:
-        """items: [(arrival_s, kind, body)] in arrival order; kind "pset" with
+        """items: [(arrival ticks, kind, body)] in arrival order; kind "pset" with
         body (stream, start, count), or "rm" with body {"maps"}.  The
         parameter sets are gathered in arrival order and rendered in one
         kernel call; each batch waits for its arrival (gate), RM loads split
         the call.  Returns stats with 'end_s' (frame-relative) and 'busy_s'
-        (reporting; the model reads frame_ticks)
+        (reporting; the model reads frame_ticks).
         A stream is a dict with "fields", "side", "n" (protocol.decode_payload)
         or a protocol.PsetStream."""
         streams, sid = [], {}
-        arr = np.array([it[0] for it in items], np.float64)
+        arr = np.array([it[0] for it in items]) if items else np.zeros(0, np.int64)
         is_rm = np.array([it[1] == "rm" for it in items], bool)
         ref = np.zeros(len(items), np.int64)
         start = np.zeros(len(items), np.int64)
@@ -79,8 +79,7 @@ class VisaNode:
                 sid[id(st)] = len(streams)
                 streams.append(st)
             ref[i] = sid[id(st)]
-        a_ps = np.rint(arr / S_PER_TICK).astype(np.int64)
-        return self.frame_arrays(a_ps, is_rm, ref, start, count, streams, maps, next_slot)
+        return self.frame_arrays(arr, is_rm, ref, start, count, streams, maps, next_slot)
 
     def frame_arrays(self, arrival, is_rm, stream, start, count, streams, maps,
                      next_slot: int = 3, phase=None, rm_order=None, loads=None, n_phases: int = 1,
