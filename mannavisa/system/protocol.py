@@ -94,12 +94,12 @@ def _desc_rows(v, body):
     return err or True
 
 
-def _f64_vector(v, body):
+def _i64_vector(v, body):
     try:
         a = wire.unpack_array(v)
     except WireError as e:
         return user_message(e).split(": ", 1)[-1]
-    return (a.dtype == np.float64 and a.ndim == 1) or f"expected a float64 vector, got {a.dtype} {a.shape}"
+    return (a.dtype == np.int64 and a.ndim == 1) or f"expected an int64 vector, got {a.dtype} {a.shape}"
 
 
 def _side_len(v, body):
@@ -128,11 +128,13 @@ for _k, _s in {
     "rm_block": {"frame": _int, "channel": _int, "node": _int, "seq": _int,
                  "n_maps": _int, "rm_size": _int, "data": (bytes, _rm_len)},
     "bundle": {"items": (list, None)},
-    # rows: node, seq, channel, bytes, count, is_rm, wire bytes; ready: s
+    # rows: node, seq, channel, bytes, count, is_rm, wire bytes; ready_ticks: int64 ticks;
+    # manna: [[node, finish s]] (MANNA's cost model keeps float seconds)
     # view_sets: [[node, [parameter sets per view]]] (polygons, each view's once)
-    "descriptors": {"rows": (dict, _desc_rows), "ready": (dict, _f64_vector), "manna": (list, None),
+    "descriptors": {"rows": (dict, _desc_rows), "ready_ticks": (dict, _i64_vector), "manna": (list, None),
                     "view_sets": (list, None)},
-    "schedule": {"channels": (list, None), "links": (list, None), "net_end": (float, None)},
+    # times in int64 ticks (simtime): arrivals, each link's busy time, the network's end
+    "schedule": {"channels": (list, None), "links": (list, None), "net_end_ticks": _int},
     "result": {"channels": (list, None)},
 }.items():
     if _k not in wire.registered_kinds():
@@ -233,7 +235,7 @@ def encode_descriptors(rank: int, msgs: "LinkMessages", finish: list) -> bytes:
     """A rank's link messages of the frame (their table and ready times),
     its MANNA nodes' finish times and parameter sets per view."""
     return encode_envelope("descriptors", rank, {
-        "rows": wire.pack_array(msgs.table()), "ready": wire.pack_array(np.asarray(msgs.ready_s, np.float64)),
+        "rows": wire.pack_array(msgs.table()), "ready_ticks": wire.pack_array(msgs.ready_ticks),
         "manna": [[n.node, n.finish_s] for n in finish],
         "view_sets": [[n.node, n.view_sets, n.triangles] for n in finish]})
 
@@ -243,19 +245,18 @@ def decode_descriptors(data: bytes, r: int, n_nodes: int, n_units: int, n_views:
     network model uses them."""
     who = f"rank {r}"
     b = decode_envelope(data, "descriptors", who).body
-    rows, ready = wire.unpack_array(b["rows"], who), wire.unpack_array(b["ready"], who)
+    rows, ready = wire.unpack_array(b["rows"], who), wire.unpack_array(b["ready_ticks"], who)
     manna, view_sets = b["manna"], b.get("view_sets")
     if rows.dtype != np.int64 or rows.ndim != 2 or rows.shape[1] != len(MESSAGE_COLUMNS):
         raise _bad(who, f"descriptor table of shape {rows.shape}, expected (N, 7)")
-    if ready.dtype != np.float64 or ready.shape != (len(rows),):
+    if ready.dtype != np.int64 or ready.shape != (len(rows),):
         raise _bad(who, "descriptor ready times do not match the table")
     if len(rows) and ((rows[:, 0] < 0).any() or (rows[:, 0] >= n_nodes).any() or (rows[:, 1] < 0).any()
                       or (rows[:, 1] >= (1 << 24)).any() or (rows[:, 2] < 0).any()
                       or (rows[:, 2] >= n_units).any() or (rows[:, 3:7] < 0).any()
                       or (rows[:, [3, 6]] > wire.MAX_ENVELOPE_BYTES).any()
                       or not np.isin(rows[:, 5], (0, 1)).all()
-                      or not (np.isfinite(ready).all() and (ready >= 0).all()
-                              and (ready < HORIZON_TICKS * TICK).all())):
+                      or not ((ready >= 0).all() and (ready < HORIZON_TICKS).all())):
         raise _bad(who, "descriptor with a node, channel, size or time out of range")
     if not all(isinstance(m, list) and len(m) == 2 and type(m[0]) is int and 0 <= m[0] < n_nodes
                and isinstance(m[1], (int, float)) and not isinstance(m[1], bool)
@@ -277,9 +278,15 @@ def decode_descriptors(data: bytes, r: int, n_nodes: int, n_units: int, n_views:
 
 
 def encode_schedule(s: "Schedule") -> bytes:
+    """The network model's schedule; its times int64 ticks (simtime)."""
     return encode_envelope("schedule", 0, {
-        "channels": [[wire.pack_array(ids), wire.pack_array(arr)] for ids, arr in s.arrivals],
-        "links": [[n, b, busy] for n, b, busy in s.links], "net_end": s.net_end})
+        "channels": [[wire.pack_array(ids), wire.pack_array(np.asarray(arr, np.int64))] for ids, arr in s.arrivals],
+        "links": [[n, int(b), int(busy)] for n, b, busy in s.links], "net_end_ticks": int(s.net_end_ticks)})
+
+
+def _tick(v) -> bool:
+    """A virtual time on the wire: an int of ticks in [0, HORIZON_TICKS)."""
+    return type(v) is int and 0 <= v < HORIZON_TICKS
 
 
 def decode_schedule(data: bytes, n_units: int) -> "Schedule":
@@ -291,20 +298,18 @@ def decode_schedule(data: bytes, n_units: int) -> "Schedule":
     arrivals = []
     for c in ch:
         ids, arr = wire.unpack_array(c[0], who), wire.unpack_array(c[1], who)
-        if ids.dtype != np.int64 or arr.dtype != np.float64 or ids.shape != arr.shape or ids.ndim != 1:
-            raise _bad(who, "schedule ids and arrival times do not match")
-        if not (np.isfinite(arr).all() and (arr >= 0).all() and (arr < HORIZON_TICKS * TICK).all()):
+        if ids.dtype != np.int64 or arr.dtype != np.int64 or ids.shape != arr.shape or ids.ndim != 1:
+            raise _bad(who, "schedule ids and arrival times (int64 ticks) do not match")
+        if not ((arr >= 0).all() and (arr < HORIZON_TICKS).all()):
             raise _bad(who, "schedule arrival time out of range")
         arrivals.append((ids, arr))
-    net_end = sched["net_end"]
-    if not (isinstance(net_end, (int, float)) and not isinstance(net_end, bool)
-            and math.isfinite(net_end) and net_end >= 0):
+    net_end = sched["net_end_ticks"]
+    if not _tick(net_end):
         raise _bad(who, "bad network end time")
     # a link is busy within the frame's network time (a frame's per-frame
-    # bottleneck reads these; rounding slack of the summed transfer times)
+    # bottleneck reads these)
     if not all(isinstance(l, list) and len(l) == 3 and type(l[0]) is str and type(l[1]) is int
-               and l[1] >= 0 and isinstance(l[2], (int, float)) and not isinstance(l[2], bool)
-               and math.isfinite(l[2]) and 0 <= l[2] <= net_end * (1 + 1e-9) + 1e-15 for l in links):
+               and l[1] >= 0 and _tick(l[2]) and l[2] <= net_end for l in links):
         raise _bad(who, "bad link statistics in the schedule")
     return Schedule(arrivals, [tuple(l) for l in links], net_end)
 
@@ -314,14 +319,16 @@ def decode_schedule(data: bytes, n_units: int) -> "Schedule":
 _STAT_KEYS = {k for k, (by, _) in CHANNEL_KEYS.items() if by in ("both", "run")}
 STAT_TIMES = tuple(sorted(k for k in _STAT_KEYS if k.endswith("_s")))
 STAT_COUNTS = tuple(sorted(_STAT_KEYS - set(STAT_TIMES)))
+#: and its times as the model reads them, int ticks (visa.node.VisaNode.frame_ticks)
+RESULT_TICKS = ("end", "busy", "fb_stall", "texture_stall", "fcm_init", "pipeline_drain")
 
 
 def encode_results(rank: int, results: list) -> bytes:
     """A rank's VISAs' frame results ([UnitResult])."""
     out = []
     for u in results:
-        res = {"channel": u.unit, "stats": u.stats, "image": None, "planes": list(u.planes),
-               "timeline": wire.pack_array(u.timeline)}
+        res = {"channel": u.unit, "stats": u.stats, "ticks": dict(u.ticks),
+               "image": None, "planes": list(u.planes), "timeline": wire.pack_array(u.timeline)}
         if u.planes:
             res["image"] = np.ascontiguousarray(u.image).tobytes()
         if u.depth is not None:
@@ -387,6 +394,10 @@ def decode_results(data: bytes, r: int, n_units: int, shape: tuple, n_deliveries
                 raise _bad(who, f"channel result without a valid {k}")
         if st["busy_s"] > st["end_s"]:
             raise _bad(who, "channel result busy for longer than its frame")
+        ticks = c.get("ticks")
+        if not (isinstance(ticks, dict) and set(ticks) == set(RESULT_TICKS)
+                and all(_tick(v) for v in ticks.values()) and ticks["busy"] <= ticks["end"]):
+            raise _bad(who, f"channel result without valid times in ticks ({', '.join(RESULT_TICKS)})")
         pl = c["planes"]
         if not all(type(x) is int and 0 <= x < 3 for x in pl) or len(set(pl)) != len(pl):
             raise _bad(who, "bad image planes in a channel result")
@@ -396,7 +407,7 @@ def decode_results(data: bytes, r: int, n_units: int, shape: tuple, n_deliveries
         ci = c["channel"]
         tl = wire.unpack_array(c["timeline"], who)
         _check_timeline(who, tl, n_deliveries[ci])
-        u = UnitResult(ci, st, tl)
+        u = UnitResult(ci, st, tl, ticks)
         if img is not None:
             u.planes, u.image = list(pl), np.frombuffer(img, np.uint8).reshape(h, w, len(pl))
         if ci in depth_units:

@@ -30,17 +30,17 @@ class LinkMessages:
     count: np.ndarray       # int64, parameter sets (a batch) or RM entries (a map block)
     is_rm: np.ndarray       # bool, a reflectance-map block
     wire_bytes: np.ndarray  # int64, bytes of the envelope that carried it (host side)
-    ready_s: np.ndarray     # float64, virtual seconds from the frame's start
+    ready_ticks: np.ndarray  # int64, virtual time from the frame's start (simtime ticks)
 
     @classmethod
-    def from_table(cls, rows: np.ndarray, ready: np.ndarray) -> "LinkMessages":
+    def from_table(cls, rows: np.ndarray, ready_ticks: np.ndarray) -> "LinkMessages":
         c = {n: rows[:, i] for i, n in enumerate(MESSAGE_COLUMNS)}
         c["is_rm"] = c["is_rm"] != 0
-        return cls(**c, ready_s=ready)
+        return cls(**c, ready_ticks=ready_ticks)
 
     @classmethod
     def empty(cls) -> "LinkMessages":
-        return cls.from_table(np.zeros((0, len(MESSAGE_COLUMNS)), np.int64), np.zeros(0))
+        return cls.from_table(np.zeros((0, len(MESSAGE_COLUMNS)), np.int64), np.zeros(0, np.int64))
 
     def table(self) -> np.ndarray:
         """(N, 7) int64 in MESSAGE_COLUMNS order."""
@@ -58,7 +58,7 @@ class LinkMessages:
 
     def sorted(self) -> "LinkMessages":
         order = np.lexsort((self.seq, self.node))
-        return LinkMessages(*(getattr(self, n)[order] for n in (*MESSAGE_COLUMNS, "ready_s")))
+        return LinkMessages(*(getattr(self, n)[order] for n in (*MESSAGE_COLUMNS, "ready_ticks")))
 
     def to_unit(self, c: int) -> np.ndarray:
         """Row indices of the messages for VISA c, in table order."""
@@ -79,17 +79,18 @@ class NodeFinish:
 @dataclass
 class Schedule:
     """The network model's answer for a frame: per VISA, the ids of its
-    messages (LinkMessages.ids) and when each reaches it (s; after the
-    dedicated setup processor, if any); per link, bytes and busy time."""
-    arrivals: list          # per unit: (ids int64, arrival float64 s)
-    links: list             # [(name, bytes, busy s)]
-    net_end: float          # s, when the last message left the network
+    messages (LinkMessages.ids) and when each reaches it (after the
+    dedicated setup processor, if any); per link, bytes and busy time.
+    Times in integer ticks (simtime), as the network model keeps them."""
+    arrivals: list          # per unit: (ids int64, arrival int64 ticks)
+    links: list             # [(name, bytes, busy ticks)]
+    net_end_ticks: int      # when the last message left the network
 
 
 @dataclass
 class Delivery:
     """What reaches one VISA in a frame, as columns in schedule order."""
-    arrival: np.ndarray     # float64 s
+    arrival: np.ndarray     # int64 ticks
     is_rm: np.ndarray       # bool
     stream: np.ndarray      # int64, index into streams (batches)
     start: np.ndarray       # int64, first parameter set of a batch in its stream
@@ -115,14 +116,17 @@ class DepthPart:
 class UnitResult:
     """One VISA's frame: its statistics (stats.json channel keys), the
     image planes it reports, its timeline (visa.node TIMELINE_COLUMNS) and,
-    under depth compositing, its DepthPart."""
+    under depth compositing, its DepthPart.  ticks: the frame's times as
+    the model reads them, integer ticks (visa.node.VisaNode.frame_ticks:
+    end, busy, fb_stall, ...); the stats' ``_s`` are for reporting only."""
     unit: int
     stats: dict
     timeline: np.ndarray
+    ticks: dict = field(default_factory=dict)
     planes: list = field(default_factory=list)
     image: np.ndarray | None = None     # (H, W, len(planes)) uint8
     depth: DepthPart | None = None
-    clock_ps: tuple | None = None       # VISA alone: (start, render end, frame end) on the unit's clock
+    clock_ps: tuple | None = None       # VISA alone: (start, render end, drained, frame end), unit's clock
 
 
 @dataclass
