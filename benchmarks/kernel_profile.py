@@ -3,7 +3,7 @@
 docs/performance.md, "Where a bunny frame's time went".  For each mesh
 (the Stanford bunny and the Utah teapot at 1280 x 1024 in the
 reflectance-map mode, as benchmarks/run.py renders them) this times
-`VisaRenderer.render` of one frame's parameter sets (the unpack and the
+`FastVisa.render` of one frame's parameter sets (the unpack and the
 span loop; median over --repeats frames after a warm-up) on copies of the
 tree whose kernel (visa/fast/kernel.py) has one stage removed:
 

@@ -97,13 +97,13 @@ def test_fixed_values_are_the_layers_own():
     from manna.node import RM_WORD
     from network.model.topology import PAPER_PORTS
     from visa.framebuffer import BANKS
-    from visa.renderer import RM_SLOTS, VisaRenderer
+    from visa.renderer import RM_SLOTS, FastVisa
     assert FIXED["visa.banks"][0] == BANKS == 8
     assert FIXED["network.crossbar_ports"][0] == PAPER_PORTS == 16
     assert FIXED["visa.rm_maps"][0] == RM_SLOTS == 8
     assert FIXED["manna.rm_word_bytes"][0] == RM_WORD == 2
     assert FIXED["visa.fcm_segments"][0] == 255
-    r = VisaRenderer(load_config(None, ["display.width=8", "display.height=8"]))
+    r = FastVisa(load_config(None, ["display.width=8", "display.height=8"]))
     assert r.t_bank == FIXED["visa.bank_busy"][0] * r.t_fbw == 200_000
 
 

@@ -11,7 +11,7 @@ from conftest import area2_sub, small_cfg, window_triangles
 from manna.setup import setup
 from visa.framebuffer import BANK_NAMES, BANKS, FrameBuffer, bank_of, line_sequence
 from visa.reference import ReferenceVisa
-from visa.renderer import VisaRenderer
+from visa.renderer import FastVisa
 
 W, H = 64, 48
 
@@ -70,7 +70,7 @@ def rect_paramsets(x0, y0, x1, y1, level=0.6, buffer_half=0, depth=0.5):
 
 def test_double_buffering_shows_the_finished_frame():
     cfg = small_cfg("display.background=[0.0, 0.0, 0.2]", width=W, height=H)
-    vr = VisaRenderer(cfg)
+    vr = FastVisa(cfg)
     bg = np.array([0, 0, 51], np.uint8)
     assert (vr.image() == bg).all()
     # frame 0: a rectangle on the left
@@ -103,7 +103,7 @@ def test_parameter_set_buffer_bit_follows_the_drawing_half(half):
     half being drawn: whatever the host put there, video never shows a
     half-drawn frame."""
     cfg = small_cfg(width=W, height=H)
-    vr = VisaRenderer(cfg)
+    vr = FastVisa(cfg)
     for fr in range(3):
         vr.begin_frame()
         before = vr.image().copy()
@@ -124,22 +124,22 @@ def test_interleaving_buys_the_write_bandwidth():
         for fifo in (1, 4):
             cfg = small_cfg(f"visa.bank_sequence={seq}", f"visa.bank_fifo={fifo}", width=W, height=H)
             for name, ps_ in (("full", rect_paramsets(0, 0, W, H)), ("column", rect_paramsets(30, 0, 31, H))):
-                for cls in (VisaRenderer, ReferenceVisa):
+                for cls in (FastVisa, ReferenceVisa):
                     r = cls(cfg)
                     r.begin_frame()
                     t = r.render(ps_)
                     st = r.end_frame()
                     res[seq, fifo, name, cls.__name__] = (t, st["fb_stall_s"], st["pixels_written"])
-    for key in [k for k in res if k[3] == "VisaRenderer"]:
+    for key in [k for k in res if k[3] == "FastVisa"]:
         assert res[key] == res[key[:3] + ("ReferenceVisa",)], key
     bus = W * H * 25_000                       # ps
-    t_eo, _, n_full = res["even-odd", 4, "full", "VisaRenderer"]
-    t_plain = res["plain", 4, "full", "VisaRenderer"][0]
+    t_eo, _, n_full = res["even-odd", 4, "full", "FastVisa"]
+    t_plain = res["plain", 4, "full", "FastVisa"][0]
     assert n_full == W * H
     assert bus <= t_eo <= 1.08 * bus
     assert t_eo <= t_plain
-    _, stall_eo, n_col = res["even-odd", 1, "column", "VisaRenderer"]
-    _, stall_plain, _ = res["plain", 1, "column", "VisaRenderer"]
+    _, stall_eo, n_col = res["even-odd", 1, "column", "FastVisa"]
+    _, stall_plain, _ = res["plain", 1, "column", "FastVisa"]
     assert n_col == H
     assert stall_plain > 1.5 * stall_eo > 0
     # plain, one write in flight per bank: each write waits for the previous

@@ -325,12 +325,12 @@ def _render_mesh(mesh):
     from manna.pipeline import node_frame
     from manna.reflectance import Lighting
     from mannavisa.config import load_config
-    from visa.renderer import VisaRenderer
+    from visa.renderer import FastVisa
     if not _RENDER_CFG:
         cfg = load_config(None, ["display.width=32", "display.height=24", "visa.rm_size=45"])
         ch = channels(cfg)[0]
         lt = Lighting(cfg, ch.view)
-        vr = VisaRenderer(cfg, lt)
+        vr = FastVisa(cfg, lt)
         from manna.reflectance import reflectance_maps
         vr.load_rm(0, reflectance_maps(lt, 45))
         _RENDER_CFG.update(cfg=cfg, ch=ch, lt=lt, vr=vr)
@@ -1207,11 +1207,11 @@ import sys
 import numpy as np
 from mannavisa.system import protocol as proto
 from mannavisa.config import load_config
-from visa.renderer import VisaRenderer
+from visa.renderer import FastVisa
 data = sys.stdin.buffer.read()
 kind, body = proto.decode_payload(data, "manna node 0 (rank 1)", 45, "default")
 cfg = load_config(None, ["display.width=32", "display.height=24", "visa.rm_size=45", "visa.shading=gouraud"])
-vr = VisaRenderer(cfg)
+vr = FastVisa(cfg)
 vr.begin_frame()
 vr.render(None, body["side"], fields=body["fields"])
 st = vr.end_frame()
@@ -1261,7 +1261,7 @@ import test_fuzz_inputs as F
 from mannavisa.system import protocol as proto
 from mannavisa.config import load_config
 from visa import paramset as ps
-from visa.renderer import VisaRenderer
+from visa.renderer import FastVisa
 from manna.setup import setup
 cfg = load_config(None, ["display.width=32", "display.height=24", "visa.rm_size=45"])
 win = np.zeros((1, 3, 4)); win[0, :, :2] = [[2, 2], [2, 20], [28, 2]]; win[0, :, 2] = 0.5; win[0, :, 3] = 1
@@ -1272,7 +1272,7 @@ for rmi, val in ((7, 65535), (5, 4095)):
     maps = np.full((3, 45, 45), val, np.uint16)
     kind, body = proto.decode_payload(proto.encode_psets(0, 0, 0, 0, packed, "default"), "m", 45, "default")
     k2, rmb = proto.decode_payload(proto.encode_rm(0, 0, 0, 1, maps), "m", 45, "default")
-    vr = VisaRenderer(cfg)
+    vr = FastVisa(cfg)
     vr.load_rm(5, rmb["maps"])
     vr.begin_frame(); vr.render(None, fields=body["fields"]); vr.end_frame()
     imgs.append(vr.image())

@@ -667,12 +667,12 @@ def schedules(draw):
 @given(schedules())
 def test_zfilter_equals_zbuffer_random_schedules(sched):
     from visa.hls import table_row
-    from visa.renderer import VisaRenderer
+    from visa.renderer import FastVisa
     from visa.zfilter import ZFilter
     bits, frames = sched
     cfg = small_cfg("visa.shading=gouraud", f"visa.fcm_bits={bits}", "display.background=[0, 0, 0]",
                     width=ZW, height=ZH)
-    vr = VisaRenderer(cfg)
+    vr = FastVisa(cfg)
     zf = ZFilter(ZW, ZH, bits)                     # the scalar model, fed the z-test+write fragments
     zf_ref = np.full(ZW * ZH, fx.Z_CLEAR, np.int64)
     hues = [(k * 65536) // 5 for k in range(5)]

@@ -23,7 +23,7 @@ from visa import fixedpoint as fx
 from manna import extend as mext
 from visa import extension as vext
 from visa import paramset as ps
-from visa.renderer import VisaRenderer
+from visa.renderer import FastVisa
 from visa.shading import METHODS as SHADING
 from visa.shading import MODE_FAST_PHONG
 
@@ -35,12 +35,12 @@ def cfg_small(*sets, w=160, h=128):
 
 
 def render_vr(cfg, mesh, frame=0):
-    """One frame through node_frame + VisaRenderer; returns (renderer, out)
+    """One frame through node_frame + FastVisa; returns (renderer, out)
     before end_frame (z-memory and FCM of the frame intact)."""
     from manna.reflectance import reflectance_maps
     ch = channels(cfg)[0]
     lt = Lighting(cfg, ch.view)
-    vr = VisaRenderer(cfg, lt)
+    vr = FastVisa(cfg, lt)
     vr.load_rm(0, reflectance_maps(lt, int(cfg["visa"]["rm_size"])))
     vr.begin_frame()
     out = node_frame(mesh, cfg, lt, model_at(cfg, frame), ch.view, ch.proj)
@@ -124,7 +124,7 @@ def test_extension_checksum_detects_corruption(torus, m):
     _, out = render_vr(A.with_settings(cfg, visa__shading=m), torus)
     bad = out.packed.copy()
     bad[3, 96 + 6] ^= 0x10
-    vr = VisaRenderer(A.with_settings(cfg, visa__shading=m), Lighting(cfg, np.eye(4)))
+    vr = FastVisa(A.with_settings(cfg, visa__shading=m), Lighting(cfg, np.eye(4)))
     with pytest.raises(ps.ParamsetError, match="checksum"):
         vr.render(bad)
     bad = out.packed.copy()
@@ -139,7 +139,7 @@ def test_mode3_without_extension_is_an_error(torus):
     cfg = cfg_small("visa.shading=fast-phong")
     _, out = render_vr(cfg, torus)
     base, _ = vext.split_records(out.packed, "default")
-    vr = VisaRenderer(cfg, Lighting(cfg, np.eye(4)))
+    vr = FastVisa(cfg, Lighting(cfg, np.eye(4)))
     with pytest.raises(ps.ParamsetError, match="without their extension"):
         vr.render(base)
 
@@ -153,7 +153,7 @@ def test_fields_with_ext_path(torus):
     f = ps.unpack(base, "default")
     f["ext"] = ext
     ch = channels(cfg)[0]
-    vr2 = VisaRenderer(cfg, Lighting(cfg, ch.view))
+    vr2 = FastVisa(cfg, Lighting(cfg, ch.view))
     vr2.begin_frame()
     vr2.render(None, None, fields=f)
     assert np.array_equal(vr1.fb.color, vr2.fb.color)
@@ -218,7 +218,7 @@ def _readout_render(mode: str, w: int, h: int):
     HLS table spells the 12-bit lightness: (cfg, lighting, render stats)."""
     cfg = cfg_small(f"visa.shading={mode}", "visa.local_viewer=false", w=w, h=h)
     lt = Lighting(cfg, np.eye(4))
-    vr = VisaRenderer(cfg, lt)
+    vr = FastVisa(cfg, lt)
     vr.hls = ReadoutHLS()
     _, st = A.render_window_triangles(cfg, big_triangle_win(w, h), BIG_TRIANGLE_NORMALS, lighting=lt,
                                       renderer=vr)
@@ -482,7 +482,7 @@ def test_extended_modes_honour_the_rgb_write_bit(mode):
     masked = np.concatenate([ps.pack(f, "default"), ext], axis=1)
     out = []
     for packed in (st["packed"], masked):
-        vr = VisaRenderer(cfg, lt)
+        vr = FastVisa(cfg, lt)
         vr.begin_frame()
         vr.render(packed)
         out.append((vr.zf.zmem.copy(), vr.zf.fcm.copy(), vr.fb.color[vr.fb.back].copy()))

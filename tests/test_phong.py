@@ -11,7 +11,7 @@ import pytest
 
 from conftest import Scene, small_cfg
 from manna.camera import look_at, perspective
-from visa.renderer import VisaRenderer
+from visa.renderer import FastVisa
 
 W, H = 96, 80
 
@@ -94,7 +94,7 @@ def test_phong_pixels_match_an_independent_computation(local_viewer, eye, lights
         sets.append(f"scene.lights={lights}")
     cfg = small_cfg(*sets, width=W, height=H)
     scene = Scene(cfg, "sphere", 7)
-    vr = VisaRenderer(cfg, scene.lighting)
+    vr = FastVisa(cfg, scene.lighting)
     vr.begin_frame()
     out = scene.frame(0)
     assert out.stats["clipped"] == 0
@@ -118,7 +118,7 @@ def test_local_viewer_moves_the_highlight():
         cfg = small_cfg("visa.shading=phong", f"visa.local_viewer={lv}", "camera.eye=[0.8, 0.5, 2.9]",
                         "scene.material.shininess=40", width=W, height=H)
         scene = Scene(cfg, "sphere", 7)
-        vr = VisaRenderer(cfg, scene.lighting)
+        vr = FastVisa(cfg, scene.lighting)
         vr.begin_frame()
         o = scene.frame(0)
         vr.render(o.packed, o.side)

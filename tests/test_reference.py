@@ -1,4 +1,4 @@
-"""The fused fast path (VisaRenderer / visa.fast.kernel.render_batch) against the
+"""The fused fast path (FastVisa / visa.fast.kernel.render_batch) against the
 plain-Python scalar reference (visa.reference), bit for bit: both frame
 buffer halves, z-memory, frame counter memory, every counter and the VISA
 clock, over consecutive frames (Z-filter state carried)."""
@@ -10,7 +10,7 @@ import pytest
 from conftest import Scene, small_cfg
 from visa import paramset as ps
 from visa.reference import ReferenceVisa, render_reference
-from visa.renderer import VisaRenderer
+from visa.renderer import FastVisa
 
 SCENES = {
     # name: (mesh, resolution, overrides)
@@ -48,7 +48,7 @@ SCENES = {
 
 
 def run_both(cfg, scene, frames=3, check_phong_tolerance=None):
-    fast = VisaRenderer(cfg, scene.lighting)
+    fast = FastVisa(cfg, scene.lighting)
     ref = ReferenceVisa(cfg, scene.lighting)
     fast.load_rm(0, scene.maps)
     ref.load_rm(0, scene.maps)
@@ -111,7 +111,7 @@ def test_reference_sees_a_wrong_kernel_result():
     scene = Scene(cfg, "sphere", 8)
     out = scene.frame(0)
     f = ps.unpack(out.packed)
-    fast = VisaRenderer(cfg, scene.lighting)
+    fast = FastVisa(cfg, scene.lighting)
     fast.load_rm(0, scene.maps)
     fast.begin_frame()
     fast.render(None, fields=f)
@@ -130,7 +130,7 @@ def test_render_reference_helper_matches_renderer_over_frames():
     outs = [scene.frame(f) for f in range(3)]
     imgs, zmems, stats = render_reference(cfg, [ps.unpack(o.packed) for o in outs],
                                           rms=scene.maps, lighting=scene.lighting)
-    fast = VisaRenderer(cfg, scene.lighting)
+    fast = FastVisa(cfg, scene.lighting)
     fast.load_rm(0, scene.maps)
     for f, o in enumerate(outs):
         fast.begin_frame()
@@ -147,7 +147,7 @@ def test_z_control_bits(ctrl_clear):
     """z-test / z-write disabled per parameter set: same result both ways."""
     cfg = small_cfg("scene.spin_deg_per_frame=40", width=64, height=48)
     scene = Scene(cfg, "torus", 8)
-    fast = VisaRenderer(cfg, scene.lighting)
+    fast = FastVisa(cfg, scene.lighting)
     ref = ReferenceVisa(cfg, scene.lighting)
     fast.load_rm(0, scene.maps)
     ref.load_rm(0, scene.maps)
@@ -171,7 +171,7 @@ def test_rgb_write_enable_bit():
     scene = Scene(cfg, "torus", 8)
     f = ps.unpack(scene.frame(0).packed)
     f["ctrl"][::2] &= ~ps.RGBWRITE_BIT
-    fast, ref = VisaRenderer(cfg, scene.lighting), ReferenceVisa(cfg, scene.lighting)
+    fast, ref = FastVisa(cfg, scene.lighting), ReferenceVisa(cfg, scene.lighting)
     for r in (fast, ref):
         r.load_rm(0, scene.maps)
         r.begin_frame()

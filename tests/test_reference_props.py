@@ -1,4 +1,4 @@
-"""The fused kernel (visa.renderer.VisaRenderer, visa/fast/kernel.py
+"""The fused kernel (visa.renderer.FastVisa, visa/fast/kernel.py
 render_batch) against the plain-Python scalar reference
 (visa.reference.ReferenceVisa) on random triangle soups (hypothesis), bit
 for bit: both frame-buffer halves, z-memory, FCM, the frame counter, every
@@ -38,7 +38,7 @@ from visa import extension
 from visa import fixedpoint as fx
 from visa import paramset
 from visa.reference import RM_SLOTS, ReferenceVisa
-from visa.renderer import VisaRenderer
+from visa.renderer import FastVisa
 from visa.shading import MODE_GOURAUD, MODE_RM
 from visa.zfilter import ZFilter
 
@@ -233,7 +233,7 @@ def run_scene(scene):
     cfg = small_cfg(*sets, width=size[0], height=size[1])
     rng = np.random.default_rng(seed)
     lt = Lighting(cfg, np.eye(4))
-    fast, ref = VisaRenderer(cfg, lt), ReferenceVisa(cfg, lt)
+    fast, ref = FastVisa(cfg, lt), ReferenceVisa(cfg, lt)
     n = int(cfg["visa"]["rm_size"])
     # every RM memory distinct; a few words beyond 12 bits (read as 4095)
     maps = rng.integers(0, fx.RM_ONE + 1, (RM_SLOTS, n, n)).astype(np.uint16)

@@ -14,7 +14,7 @@ from manna.setup import setup
 from visa import extension
 from visa import paramset as ps
 from visa.reference import ReferenceVisa
-from visa.renderer import VisaRenderer
+from visa.renderer import FastVisa
 from visa.scanline import scanline_initializer
 
 W, H = 64, 48
@@ -85,7 +85,7 @@ def scene_of(name):
     return cfg, Scene(cfg, mesh, res)
 
 
-def run(cfg, scene, region=None, frames=2, cls=VisaRenderer, first=None):
+def run(cfg, scene, region=None, frames=2, cls=FastVisa, first=None):
     """Per frame: (batch time, stats, shown image, z-memory, FCM, clock);
     first: a region set before `region`."""
     r = cls(cfg, scene.lighting)
@@ -124,7 +124,7 @@ ALL = ["hand", *SCENES]
 @pytest.mark.parametrize("name", ["hand", "torus-edges-gouraud", "sphere-fast-phong"])
 def test_full_display_region_is_the_default(name):
     cfg, scene = scene_of(name)
-    r = VisaRenderer(cfg)
+    r = FastVisa(cfg)
     assert r.region == (0, 0, W, H)
     plain = run(cfg, scene)
     for got in (run(cfg, scene, region=(0, 0, W, H)),
@@ -228,7 +228,7 @@ BAD = [(0, 0, 0, H), (10, 5, 10, 20), (20, 5, 10, 20), (0, 30, W, 30), (-1, 0, W
        (0, -1, W, H), (0, 0, W + 1, H), (0, 0, W, H + 1), (0.5, 0, W, H), (0, 0, W, None)]
 
 
-@pytest.mark.parametrize("cls", [VisaRenderer, ReferenceVisa])
+@pytest.mark.parametrize("cls", [FastVisa, ReferenceVisa])
 @pytest.mark.parametrize("region", BAD, ids=str)
 def test_bad_region_is_refused(cls, region):
     r = cls(small_cfg(width=W, height=H))
@@ -240,6 +240,6 @@ def test_bad_region_is_refused(cls, region):
 
 
 def test_region_is_ints():
-    r = VisaRenderer(small_cfg(width=W, height=H))
+    r = FastVisa(small_cfg(width=W, height=H))
     r.set_region(np.int64(1), 2, np.int32(3), 4)
     assert r.region == (1, 2, 3, 4) and all(type(v) is int for v in r.region)

@@ -19,7 +19,7 @@ from visa import paramset as ps
 from visa.normal_shader import (rim_clamp, angle_index, atan_table, divider, normal_initializer, path16,
                                 rm_address)
 from visa.reference import ReferenceVisa
-from visa.renderer import VisaRenderer
+from visa.renderer import FastVisa
 from visa.scanline import scanline_initializer
 
 HYP = settings(max_examples=200, deadline=None, derandomize=True, database=None)
@@ -221,7 +221,7 @@ def test_silhouette_pixels_of_a_rendered_sphere():
                     assert (yn <= 0 or j >= 90) and (yn >= 0 or j <= 89)
                 n = [n[c] + p["dndx"][c] for c in range(3)]
     assert clamped >= 10
-    fast, ref = VisaRenderer(cfg, scene.lighting), ReferenceVisa(cfg, scene.lighting)
+    fast, ref = FastVisa(cfg, scene.lighting), ReferenceVisa(cfg, scene.lighting)
     for r in (fast, ref):
         r.load_rm(0, scene.maps)
         r.begin_frame()

@@ -22,7 +22,7 @@ from mannavisa.studies import metrics as mt
 from visa import paramset as ps
 from visa import screendoor as sd
 from visa.reference import ReferenceVisa
-from visa.renderer import VisaRenderer
+from visa.renderer import FastVisa
 
 
 def test_mask_levels_cover_what_they_say():
@@ -61,7 +61,7 @@ def test_kernel_equals_reference_with_transparency(sets):
     cfg = small_cfg(*sets)
     lt, packed, side = two_layers(cfg)
     maps = reflectance_maps(lt, int(cfg["visa"]["rm_size"]))
-    fast, ref = VisaRenderer(cfg, lt), ReferenceVisa(cfg, lt)
+    fast, ref = FastVisa(cfg, lt), ReferenceVisa(cfg, lt)
     fast.load_rm(0, maps)
     ref.load_rm(0, maps)
     for f in range(2):
@@ -91,7 +91,7 @@ def test_screened_pixels_write_neither_z_nor_colour():
     back = packed[fr["transp"] == 0]
     imgs = {}
     for name, batch in (("both", packed), ("front", front), ("back", back)):
-        r = VisaRenderer(cfg, lt)
+        r = FastVisa(cfg, lt)
         r.load_rm(0, maps)
         r.begin_frame()
         r.render(batch, None)
@@ -118,7 +118,7 @@ def test_the_mask_stays_put_between_frames():
     frame after frame (and both halves of the double buffer agree)."""
     cfg = small_cfg()
     lt, packed, side = two_layers(cfg)
-    r = VisaRenderer(cfg, lt)
+    r = FastVisa(cfg, lt)
     r.load_rm(0, reflectance_maps(lt, int(cfg["visa"]["rm_size"])))
     out = []
     for f in range(3):

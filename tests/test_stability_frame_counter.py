@@ -19,14 +19,14 @@ from manna.pipeline import node_frame
 from manna.reflectance import Lighting, reflectance_maps
 from manna.scene import model_at
 from mannavisa.config import load_config
-from visa.renderer import VisaRenderer
+from visa.renderer import FastVisa
 
 
 def frames_vs_fresh(cfg, mesh, frames):
     ch = channels(cfg)[0]
     lt = Lighting(cfg, ch.view)
     maps = reflectance_maps(lt, int(cfg["visa"]["rm_size"]))
-    long_lived = VisaRenderer(cfg, lt)
+    long_lived = FastVisa(cfg, lt)
     long_lived.load_rm(0, maps)
     bad = []
     for f in range(frames):
@@ -36,7 +36,7 @@ def frames_vs_fresh(cfg, mesh, frames):
         long_lived.begin_frame()
         long_lived.render(out.packed, out.side)
         long_lived.end_frame()
-        fresh = VisaRenderer(cfg, lt)
+        fresh = FastVisa(cfg, lt)
         fresh.load_rm(0, maps)
         fresh.begin_frame()
         fresh.render(out.packed, out.side)

@@ -24,7 +24,7 @@ from manna.reflectance import Lighting
 from manna.scene import model_at
 from mannavisa.studies import accuracy as A
 from mannavisa.config import load_config
-from visa.renderer import VisaRenderer
+from visa.renderer import FastVisa
 from conftest import ReadoutHLS, read12
 
 W, H = 128, 96
@@ -68,7 +68,7 @@ def test_rm_rim_addressing(rm_size, normal, rim):
     nrm = np.tile(np.array(normal), (2, 3, 1))
     # a little variation, all vertices in the same regime
     nrm[:, 1] *= [1.0, 1.05, 1.0]
-    vr = VisaRenderer(cfg, Lighting(cfg, np.eye(4)))
+    vr = FastVisa(cfg, Lighting(cfg, np.eye(4)))
     vr.hls = ReadoutHLS()
     _, st = A.render_window_triangles(cfg, win, nrm, renderer=vr, maps=rim_test_map(rm_size))
     got = read12(st["image"])[st["coverage"]]

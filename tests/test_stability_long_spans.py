@@ -26,7 +26,7 @@ from visa import fixedpoint as fx
 from manna import extend as mext
 from visa import extension as vext
 from visa import paramset as ps
-from visa.renderer import VisaRenderer
+from visa.renderer import FastVisa
 from conftest import ReadoutHLS, read12
 
 W, H = 2048, 8
@@ -50,7 +50,7 @@ def fast_phong_span(ks: float):
                              "visa.local_viewer=false", f"scene.material.ks={ks}"])
     win, nrm = long_triangle()
     lt = Lighting(cfg, np.eye(4))
-    vr = VisaRenderer(cfg, lt)
+    vr = FastVisa(cfg, lt)
     vr.hls = ReadoutHLS()
     _, st = A.render_window_triangles(cfg, win, nrm, lighting=lt, renderer=vr)
     assert st["fast_phong_fallback"] == 0 and st["fast_phong_saturated"] == 0
@@ -91,7 +91,7 @@ def test_gouraud_long_span_exact_to_one_step():
                              "visa.local_viewer=false"])
     win, nrm = long_triangle()
     lt = Lighting(cfg, np.eye(4))
-    vr = VisaRenderer(cfg, lt)
+    vr = FastVisa(cfg, lt)
     vr.hls = ReadoutHLS()
     _, st = A.render_window_triangles(cfg, win, nrm, lighting=lt, renderer=vr)
     from manna.pipeline import G_SCALE

@@ -30,7 +30,7 @@ from visa import fixedpoint as fx
 from visa import paramset, texture
 from visa.fast.texture import tex_pixel
 from visa.reference import ReferenceVisa
-from visa.renderer import VisaRenderer
+from visa.renderer import FastVisa
 
 PROPS = settings(max_examples=150, deadline=None, derandomize=True, database=None,
                  suppress_health_check=[HealthCheck.too_slow])
@@ -299,7 +299,7 @@ def test_textured_visa_equals_reference(tmp_path, shading, filt, interp, banks, 
     cfg = small_cfg(*sets, width=64, height=48)
     from manna.reflectance import Lighting, reflectance_maps
     lt = Lighting(cfg, np.eye(4))
-    fast, ref = VisaRenderer(cfg, lt), ReferenceVisa(cfg, lt)
+    fast, ref = FastVisa(cfg, lt), ReferenceVisa(cfg, lt)
     maps = reflectance_maps(lt, int(cfg["visa"]["rm_size"]))
     fast.load_rm(0, maps)
     ref.load_rm(0, maps)

@@ -15,7 +15,7 @@ from pinutil import rect_pset
 from test_reference import run_both
 from visa import paramset as ps
 from visa.reference import ReferenceVisa
-from visa.renderer import VisaRenderer
+from visa.renderer import FastVisa
 
 NS = 1000   # ps
 
@@ -30,7 +30,7 @@ def cat(*fs):
 NO_STALL = ["visa.t_fb_write=1e-12", "visa.bank_fifo=8", "visa.t_zcompare=0"]
 
 
-@pytest.mark.parametrize("cls", [VisaRenderer, ReferenceVisa])
+@pytest.mark.parametrize("cls", [FastVisa, ReferenceVisa])
 @pytest.mark.parametrize("depth, expect_ns", [(128, 11_620), (1, 15_320)])
 def test_fifo_lets_the_si_run_ahead_exactly(cls, depth, expect_ns):
     """A 64 x 8 rectangle (long spans: the PCC is the slower unit) then a
@@ -52,7 +52,7 @@ def test_si_free_is_the_pixel_clock():
     """si_clocks_per_scanline = 0 (the SI costs nothing): one pixel per
     clock and the triangles' register swaps hidden behind the PCC."""
     cfg = small_cfg(*NO_STALL, "visa.si_clocks_per_scanline=0", width=80, height=80)
-    r = VisaRenderer(cfg)
+    r = FastVisa(cfg)
     r.begin_frame()
     assert r.render(None, fields=cat(rect_pset(0, 0, 64, 8), rect_pset(70, 8, 71, 72))) == (20 + 576 * 20) * NS
 
@@ -77,7 +77,7 @@ def test_z_comparisons_cost_the_z_memory_cycle():
     times = {}
     for tz in (0, 20e-9):
         cfg = small_cfg("camera.eye=[0.5, 1.2, 2.0]", f"visa.t_zcompare={tz}", *NO_STALL[:2])
-        r = VisaRenderer(cfg, Scene(cfg, "torus", 10).lighting)
+        r = FastVisa(cfg, Scene(cfg, "torus", 10).lighting)
         r.begin_frame()
         times[tz] = r.render(Scene(cfg, "torus", 10).frame(0).packed)
         st = r.end_frame()
@@ -93,7 +93,7 @@ def test_rgb_pipeline_drains_once_per_frame():
     ends = {}
     for stages in (0, 20):
         cfg = small_cfg(f"visa.rgb_stages={stages}")
-        r = VisaRenderer(cfg)
+        r = FastVisa(cfg)
         for _ in range(2):
             r.begin_frame()
             r.render(None, fields=rect_pset(2, 2, 30, 20))

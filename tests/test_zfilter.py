@@ -1,7 +1,7 @@
 """The Z-filter (frame counter memory, paper sec. 5, Figure 8) gives exactly
 the visibility of a conventional 24-bit LESS z-buffer cleared to 2^24 - 1
 every frame, over hundreds of frames with the frame counter wrapping, for
-the scalar ZFilter and for the fast path (VisaRenderer)."""
+the scalar ZFilter and for the fast path (FastVisa)."""
 from __future__ import annotations
 
 import numpy as np
@@ -12,7 +12,7 @@ from manna.setup import setup
 from visa import fixedpoint as fx
 from visa import paramset as ps
 from visa.hls import table_row
-from visa.renderer import VisaRenderer
+from visa.renderer import FastVisa
 from visa.scanline import pixel_coordinate_calculator
 from visa.zfilter import ZFilter
 
@@ -141,7 +141,7 @@ def test_fast_path_zfilter_equals_zbuffer(bits):
     rng = np.random.default_rng(7 + bits)
     cfg = small_cfg("visa.shading=gouraud", f"visa.fcm_bits={bits}", "display.background=[0, 0, 0]",
                     width=W, height=H)
-    vr = VisaRenderer(cfg)
+    vr = FastVisa(cfg)
     periods = sum(FAST_PERIODS[bits], ())
     hues = [(k * 65536) // len(periods) for k in range(len(periods))]
     colours = np.array([table_row(h, 255)[2048] for h in hues])

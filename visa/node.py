@@ -26,7 +26,7 @@ from simtime import to_seconds
 
 from . import paramset, texture
 from .errors import ParamsetError
-from .renderer import VisaRenderer
+from .renderer import FastVisa
 from .state import as_float
 
 
@@ -42,7 +42,7 @@ class VisaNode:
         tile; None: the display); capture_depth: keep each frame's written
         pixels and their z (``written``, ``zmem``) for depth compositing."""
         self.channel, self.name = channel, name
-        self.r = VisaRenderer(cfg, lighting, shade)
+        self.r = FastVisa(cfg, lighting, shade)
         if region is not None:
             self.r.set_region(*region)
         self.capture_depth = capture_depth

@@ -1,7 +1,7 @@
 """Plain-Python scalar reference of the VISA rendering processor.
 
 This is the executable specification the fused fast path (visa.fast.kernel via
-visa.renderer.VisaRenderer) is held against, bit for bit.  It does nothing
+visa.renderer.FastVisa) is held against, bit for bit.  It does nothing
 clever: it chains the scalar stage references one pixel at a time, in the
 hardware's order,
 
@@ -183,7 +183,7 @@ def phong_pixel(xc: float, yc: float, sd, lights, lcols, mat, local_viewer: bool
 
 
 class ReferenceVisa:
-    """Same host interface as visa.renderer.VisaRenderer: load_rm,
+    """Same host interface as visa.renderer.FastVisa: load_rm,
     begin_frame, render(packed, side), end_frame() -> stats, image()."""
 
     def __init__(self, cfg: dict, lighting=None):
@@ -238,7 +238,7 @@ class ReferenceVisa:
 
     # -- host interface -------------------------------------------------
     def set_region(self, x0: int, y0: int, x1: int, y1: int):
-        """Draw only [x0, x1) x [y0, y1) (VisaRenderer.set_region)."""
+        """Draw only [x0, x1) x [y0, y1) (FastVisa.set_region)."""
         self.region = check_region(self.width, self.height, x0, y0, x1, y1)
 
     def load_rm(self, slot: int, maps: np.ndarray):

@@ -33,8 +33,10 @@ RM_SLOTS = 8
 from simtime import to_seconds, to_ticks
 
 
-class VisaRenderer:
-    """shade False: timing only (studies that need no image: the colour
+class FastVisa:
+    """The VISA rendering processor on the fast path: the numba span kernel
+    (visa.fast) behind the stages' interface, bit for bit what the scalar
+    reference (visa.reference.ReferenceVisa) computes.  shade False: timing only (studies that need no image: the colour
     computation and the frame-buffer colour write are skipped; every
     counter and virtual time is the same as with shading)."""
 

@@ -20,7 +20,7 @@ from manna.scene import calibration_camera, load_scene_mesh
 from manna.setup import phong_side_data, setup
 from manna.transform import Triangles
 from visa import fixedpoint as fx
-from visa.renderer import VisaRenderer
+from visa.renderer import FastVisa
 from visa.shading import METHODS
 
 from ..output import write_csv
@@ -182,7 +182,7 @@ def render_window_triangles(cfg: dict, win: np.ndarray, normals: np.ndarray, eye
     lt = lighting if lighting is not None else Lighting(cfg, np.eye(4))
     packed, side, st = window_parameter_sets(cfg, win, normals, eye, method.name, lt)
     w, h = int(cfg["display"]["width"]), int(cfg["display"]["height"])
-    vr = renderer if renderer is not None else VisaRenderer(cfg, lt)
+    vr = renderer if renderer is not None else FastVisa(cfg, lt)
     if method.uses_rm:
         vr.load_rm(0, maps if maps is not None else reflectance_maps(lt, int(cfg["visa"]["rm_size"])))
     vr.begin_frame()

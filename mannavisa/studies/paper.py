@@ -27,7 +27,7 @@ from manna.node import RM_HEADER, RM_WORD
 from network.host.transport import InprocTransport
 from network.model.topology import Topology
 from visa import paramset
-from visa.renderer import VisaRenderer
+from visa.renderer import FastVisa
 from visa.normal_shader import atan_table, normal_initializer, rm_address
 from visa.scanline import pixel_coordinate_calculator, scanline_initializer
 
@@ -256,7 +256,7 @@ def visa_rates(st: dict) -> dict:
 
 def render_packed(cfg: dict, packed) -> dict:
     """Frame stats of one VISA (timing only) rendering packed parameter sets."""
-    vr = VisaRenderer(cfg, shade=False)
+    vr = FastVisa(cfg, shade=False)
     vr.begin_frame()
     vr.render(packed)
     st = vr.end_frame()

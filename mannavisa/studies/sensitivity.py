@@ -14,7 +14,7 @@ process pool (studies.pool) with a progress bar.
 
 Timing only: no figure here needs a pixel's colour, so the VISAs skip the
 RGB pipeline's colour and the frame-buffer colour write
-(``VisaRenderer(shade=False)``: visibility, every counter and every
+(``FastVisa(shade=False)``: visibility, every counter and every
 virtual time are the same), no reflectance map is computed for the VISA
 alone, nothing is written as PNG, and each worker loads the scene's mesh,
 splits it over the nodes and sets up the VISA-alone frame once for all its

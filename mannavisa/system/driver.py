@@ -60,7 +60,7 @@ class FrameDriver:
         self.chans = m.views[:channels]
         self.nodes = m.make_nodes()
         self._units = {c: m.make_visa(c, capture=coverage) for c in range(len(self.chans))}
-        #: each view's VISA rendering processor (visa.renderer.VisaRenderer)
+        #: each view's VISA rendering processor (visa.renderer.FastVisa)
         self.visas = {m.names[c]: vn.r for c, vn in self._units.items()}
         self.coverage = coverage
 
