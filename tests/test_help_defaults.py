@@ -9,7 +9,7 @@ import re
 
 import pytest
 
-from mannavisa import cli
+from mannavisa import cli, study_commands
 from mannavisa.system.checkpoint import DEFAULT_EVERY, default_every
 
 
@@ -48,8 +48,8 @@ def test_study_bandwidth_runs_the_frames_its_help_gives(monkeypatch):
     def fake(config, out, sweeps, overrides=(), frames=0, **kw):
         seen["frames"] = frames
         return []
-    monkeypatch.setattr(cli, "bandwidth_study", fake)
-    monkeypatch.setattr(cli, "prepare_out", lambda out, force: out)
+    monkeypatch.setattr(study_commands, "bandwidth_study", fake)
+    monkeypatch.setattr(study_commands, "prepare_out", lambda out, force: out)
     cli.main(["study", "bandwidth", "--out", "x", "--sweep", "system.link_bandwidth=50e6"])
     text = dict((a.dest, t) for a, t in _helps(COMMANDS["mannavisa study bandwidth"]))["frames"]
     assert f"(default {seen['frames']}" in text, text

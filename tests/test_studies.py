@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 import runutil as U
-from mannavisa import cli
+from mannavisa import cli, study_commands
 from mannavisa.studies import bandwidth as BW
 from mannavisa.studies import paper as PT
 from mannavisa.studies import paper_table as PTT
@@ -236,7 +236,7 @@ def test_format_table_aligned(paper):
 
 
 def test_cli_study_paper_json(monkeypatch, capsys, paper):
-    monkeypatch.setattr(cli, "paper_rows", lambda progress=False: list(paper.values()))
+    monkeypatch.setattr(study_commands, "paper_rows", lambda progress=False: list(paper.values()))
     assert main(["study", "paper", "--json"]) == 0
     rows = json.loads(capsys.readouterr().out)
     assert isinstance(rows, list) and len(rows) == len(paper)
