@@ -16,10 +16,11 @@ run calls it with.  A run whose kernels load from the cache says nothing.
 Kernels compile lazily, at their first call, so a run compiles only the
 kernels it calls.
 
-One compile per machine: every process of this package compiles (or loads
-from the cache) a kernel only while it holds an exclusive lock on one file
+One compile per machine: every process of this package compiles a kernel
+the cache does not hold only while it holds an exclusive lock on one file
 per numba cache (compile_lock), so processes started together compile each
-kernel once; the others wait and then load what the first one wrote.  The
+kernel once; the others wait and then load what the first one wrote.  A
+kernel the cache holds loads without the lock.  The
 launcher goes further (launch.precompile): before it starts any rank, it runs the
 config's first frame in its own process, so the ranks only load kernels.
 """
@@ -223,7 +224,8 @@ _PROCESS_LOCK = threading.RLock()
 @contextmanager
 def compile_lock():
     """Exclusive, machine-wide per numba cache: held while this process
-    compiles or loads a kernel (reentrant within the process)."""
+    compiles a kernel, or loads one the cache did not hold when it asked
+    (reentrant within the process)."""
     depth = getattr(_HELD, "depth", 0)
     if depth:
         _HELD.depth = depth + 1
@@ -249,11 +251,27 @@ def compile_lock():
 _PATCHED: list = []
 
 
+def _in_cache(disp, sig) -> bool:
+    """numba's cache index next to the kernel's source names compiled code
+    for this signature (and this source, machine and numba): numba will
+    load it rather than compile.  Anything unexpected (another numba's
+    internals) answers False: the caller then takes the lock."""
+    try:
+        cache = disp._cache
+        if not getattr(cache, "_enabled", False):
+            return False
+        key = cache._index_key(sig, disp.targetctx.codegen())
+        return key in cache._cache_file._load_index()
+    except Exception:                   # noqa: BLE001 - see above
+        return False
+
+
 def serialize_compiles():
     """Make numba's Dispatcher.compile (a cache load, or a compile on a
     miss: numba looks in the cache first) of this package's kernels hold
-    compile_lock: two processes that need the same kernel compile it once,
-    the second loads what the first wrote.  Called once per process."""
+    compile_lock unless the cache already holds the kernel: two processes
+    that need the same kernel compile it once, the second loads what the
+    first wrote.  Called once per process."""
     if _PATCHED:
         return
     from numba.core.dispatcher import Dispatcher
@@ -261,7 +279,9 @@ def serialize_compiles():
 
     def compile(self, sig):
         mod = getattr(getattr(self, "py_func", None), "__module__", "") or ""
-        if mod.split(".")[0] not in _OURS:
+        if mod.split(".")[0] not in _OURS or _in_cache(self, sig):
+            # a kernel the cache holds loads without the lock: the ranks of
+            # a warm run load theirs side by side, not one after another
             return orig(self, sig)
         with compile_lock():
             return orig(self, sig)

@@ -294,8 +294,11 @@ def _comms_main(argv) -> int:
             comm.Barrier()
             stats, _ = run(cfg, tp, frames=frames, out_dir=out)
             if tp.rank == 0:
-                print(f"DIGEST {label} {tp.size} {digest_stats(stats)} {digest_images(out)}",
-                      flush=True)
+                # one write of the whole line: print() writes the text and
+                # the newline apart, so two ranks' lines (the split's two
+                # halves print at once) could run together on the pipe
+                sys.stdout.write(f"DIGEST {label} {tp.size} {digest_stats(stats)} {digest_images(out)}\n")
+                sys.stdout.flush()
             world.Barrier()
     except BaseException as e:  # one line, then end the whole job
         print(f"rank {wr}: {type(e).__name__}: {e}", file=sys.stderr, flush=True)
