@@ -154,6 +154,14 @@ def mean_visible_area(mesh: Mesh, mvp, width: int, height: int) -> tuple[float, 
     return (float(area[ok].mean()) if cnt else 0.0), cnt
 
 
+#: the tessellation make_builtin chose, by (shape, target, mvp, viewport):
+#: the search measures up to six meshes; a process that frames the same
+#: shape the same way again (the ranks' frames, a study's points, the tests)
+#: builds only the one it chose
+_CHOSEN: dict = {}
+_CHOSEN_MAX = 64
+
+
 def make_builtin(name: str, *, polygon_pixels: float, view, proj, width: int, height: int,
                  model=None) -> Mesh:
     """A built-in shape tessellated so its visible triangles average polygon_pixels.
@@ -167,9 +175,22 @@ def make_builtin(name: str, *, polygon_pixels: float, view, proj, width: int, he
     mvp = np.asarray(proj, np.float64) @ np.asarray(view, np.float64)
     if model is not None:
         mvp = mvp @ np.asarray(model, np.float64)
+    key = (name, float(polygon_pixels), mvp.tobytes(), int(width), int(height))
+    n = _CHOSEN.get(key)
+    if n is not None:
+        return make_builtin_fixed(name, n)
+    mesh, n = _search(name, polygon_pixels, mvp, width, height)
+    if len(_CHOSEN) >= _CHOSEN_MAX:
+        _CHOSEN.clear()
+    _CHOSEN[key] = n
+    return mesh
+
+
+def _search(name: str, polygon_pixels: float, mvp, width: int, height: int) -> tuple[Mesh, int]:
+    """make_builtin's search: the mesh and its resolution."""
     n_max = _max_resolution(name)
     n = 24
-    best, best_err = None, math.inf
+    best, best_n, best_err = None, None, math.inf
     tried = set()
     for _ in range(6):
         n = int(min(max(n, _MIN_RES), n_max))
@@ -179,12 +200,12 @@ def make_builtin(name: str, *, polygon_pixels: float, view, proj, width: int, he
         mesh = make_builtin_fixed(name, n)
         area, cnt = mean_visible_area(mesh, mvp, width, height)
         if cnt == 0:  # nothing on screen: no basis for calibrating
-            return best or mesh
+            return (best, best_n) if best is not None else (mesh, n)
         err = abs(area - polygon_pixels) / polygon_pixels
         if err < best_err:
-            best, best_err = mesh, err
+            best, best_n, best_err = mesh, n, err
         if err < 0.01:
             break
         # triangle area scales as 1/n^2
         n = int(round(n * math.sqrt(area / polygon_pixels)))
-    return best
+    return best, best_n
