@@ -115,9 +115,22 @@ def run_options(p: argparse.ArgumentParser, worker: bool = False):
     g.add_argument("--timeout", type=float, default=None, help=helps["timeout"])
 
 
+class _Version(argparse._VersionAction):
+    """--version, its line (which asks git for the commit) made only when
+    asked for: every other command starts without running git."""
+
+    @property
+    def version(self):
+        return version_line()
+
+    @version.setter
+    def version(self, value):
+        pass
+
+
 def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="mannavisa", description="MANNA + VISA emulator")
-    ap.add_argument("--version", action="version", version=version_line())
+    ap.add_argument("--version", action=_Version)
     sub = ap.add_subparsers(dest="cmd", required=True)
     r = sub.add_parser("render", help="single-process pipeline: render frames of a config",
                        description="Render frames in one process: scene -> MANNA geometry -> parameter "
