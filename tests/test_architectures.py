@@ -290,7 +290,10 @@ needs_mpiexec = pytest.mark.skipif(not U.mpiexec().exists(), reason="no mpiexec 
 
 @needs_mpiexec
 @pytest.mark.parametrize("sets", [("system.setup=dedicated", "system.decomposition=tiles", "system.channels=4"),
-                                  ("system.decomposition=depth", "system.channels=3")])
+                                  # depth on 3 ranks: slow (the default run checks depth compositing in
+                                  # one process, test_pin_depth, and the other layout on 3 ranks here)
+                                  pytest.param(("system.decomposition=depth", "system.channels=3"),
+                                               marks=pytest.mark.slow)])
 def test_architectures_are_the_same_on_any_process_count(tmp_path, sets):
     outs = {}
     for how in ("embedded", 3):

@@ -244,6 +244,7 @@ def test_checkpoints_mark_an_earlier_run(runs, tmp_path, capsys):
     assert rc == 0 and not (d / "checkpoints").exists()
 
 
+@pytest.mark.slow      # the default run: test_resume_outputs (a killed --np 2 run's resume line; resumed on another count)
 @pytest.mark.mpi
 @needs_mpiexec
 def test_resume_np2_then_np3_equals_uninterrupted(runs, tmp_path):

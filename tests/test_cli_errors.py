@@ -278,8 +278,15 @@ def test_paper_machine_refuses_more_nodes(tmp_path, capsys):
     assert "topology 'clustered'" in err and "160 MANNA nodes" in err
 
 
-@pytest.mark.parametrize("fit", ["auto", "off"])
-@pytest.mark.parametrize("name", ["empty.obj", "empty.ply", "verts_only.obj", "verts_only.ply"])
+#: the default run keeps one empty and one vertices-only file, one of each
+#: format and fit; the other six (each two real processes) are slow
+_EMPTY_FAST = {("empty.ply", "auto"), ("verts_only.obj", "off")}
+
+
+@pytest.mark.parametrize("name,fit", [pytest.param(n, f, marks=() if (n, f) in _EMPTY_FAST else pytest.mark.slow,
+                                                   id=f"{n}-{f}")
+                                      for f in ("auto", "off")
+                                      for n in ("empty.obj", "empty.ply", "verts_only.obj", "verts_only.ply")])
 def test_empty_mesh_is_an_input_error_for_run(work, name, fit):
     """`mannavisa run` (launcher and ranks, or --embedded) refuses a mesh
     with no triangles in one line, exit 2, whether the camera fit has read

@@ -82,8 +82,15 @@ def run_step(step: Step, out: Path) -> tuple[int, list[str]]:
     return p.returncode, normalise(p.stdout, out)
 
 
+#: transcripts of several seconds each (a full-size stereo run and report, a
+#: bandwidth study, a killed 2-rank job): slow; the default run checks the
+#: others (mono, bad-input), the same transcript machinery
+SLOW_TRANSCRIPTS = {"stereo", "bandwidth", "killed-rank"}
+
+
 @pytest.mark.mpi
-@pytest.mark.parametrize("path", FILES, ids=[p.stem for p in FILES])
+@pytest.mark.parametrize("path", [pytest.param(p, marks=pytest.mark.slow if p.stem in SLOW_TRANSCRIPTS else (),
+                                               id=p.stem) for p in FILES])
 def test_transcript(path, tmp_path):
     steps, _ = parse(path)
     assert steps, f"{path.name} holds no command"

@@ -345,6 +345,7 @@ def test_campaign_verdict_as_strict_as_the_docs(what, res, lines, ok):
     assert judge(res, lines)["ok"] is ok, what
 
 
+@pytest.mark.slow      # 3 faulted jobs; the default run kills ranks in the named cases below
 @pytest.mark.mpi
 @needs_mpiexec
 def test_random_rank_killed_default(tmp_path):
@@ -364,7 +365,7 @@ def test_random_rank_killed_campaign(tmp_path):
 
 @pytest.mark.mpi
 @needs_mpiexec
-@pytest.mark.parametrize("rank", [0, 2])
+@pytest.mark.parametrize("rank", [pytest.param(0, marks=pytest.mark.slow), 2])
 def test_rank_killed_during_startup_is_named(tmp_path, rank):
     """SIGKILL of a worker as soon as it appears in /proc (still
     importing, before it has registered with the launcher)."""
@@ -406,6 +407,7 @@ if "PMI_RANK" in os.environ:
 """
 
 
+@pytest.mark.slow      # the default run: test_output_safety's interrupted and killed runs
 @pytest.mark.mpi
 @needs_mpiexec
 def test_killed_between_the_images_of_a_frame_leaves_no_partial_frame(tmp_path):
@@ -515,6 +517,7 @@ time.sleep(30)
                                               r"job ended\n", err), (rc, err)
 
 
+@pytest.mark.slow      # waits out a 1 s delay; the default run: the error recorded before the loss shows
 def test_survivor_mpi_error_does_not_hide_the_lost_rank(tmp_path, monkeypatch, capsys):
     monkeypatch.setenv("FAKE_KILL_DELAY", "1.0")
     rc, err = _launch_scripted(tmp_path, monkeypatch, capsys, """
@@ -589,7 +592,8 @@ time.sleep(30)            # rank 0: still writing its outputs
 # ------------------------------------------------------------ the launcher itself killed
 @pytest.mark.mpi
 @needs_mpiexec
-@pytest.mark.parametrize("sig", ["SIGTERM", pytest.param("SIGKILL", marks=pytest.mark.slow)])
+@pytest.mark.slow      # the default run: test_output_safety's launcher SIGTERMed mid-write, nothing left
+@pytest.mark.parametrize("sig", ["SIGTERM", "SIGKILL"])
 def test_killing_the_launcher_ends_the_job(tmp_path, sig):
     out = tmp_path / "out"
     # frames far beyond the instant of the kill: a process that outlived

@@ -342,6 +342,7 @@ def _interrupt_mid_write(tmp_path, sig, extra, frames=INTERRUPTED_FRAMES):
     return proc.returncode, _all_parse(out), left
 
 
+@pytest.mark.slow      # the default run: the same interruption of a distributed run, below
 def test_interrupted_embedded_run_leaves_no_partial_file(tmp_path):
     rc, bad, left = _interrupt_mid_write(tmp_path, signal.SIGINT, ["--embedded"])
     assert rc == 130 and bad == [] and left == []
@@ -355,7 +356,7 @@ def test_interrupted_distributed_run_leaves_no_partial_file(tmp_path):
 
 
 @pytest.mark.mpi
-@pytest.mark.parametrize("sig", ["SIGTERM", "SIGKILL"])
+@pytest.mark.parametrize("sig", ["SIGTERM", pytest.param("SIGKILL", marks=pytest.mark.slow)])
 def test_launcher_terminated_mid_write_leaves_no_partial_file(tmp_path, sig):
     """SIGTERM (timeout, systemd, scancel) or SIGKILL of `mannavisa run`
     while a rank is in the middle of writing an image."""

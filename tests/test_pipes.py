@@ -34,7 +34,14 @@ def _closed_early(argv, read_line: bool, cwd=None):
     return rc, err
 
 
-@pytest.mark.parametrize("argv", COMMANDS, ids=" ".join)
+#: the default run closes the pipe on one command of each kind (keys, a
+#: study's text, argparse's help and version); the variants are slow
+SLOW_COMMANDS = (["keys", "--markdown"], ["study", "constants", "--json"], ["study", "constants", "--markdown"],
+                 ["run", "--help"], ["study", "bandwidth", "--help"])
+
+
+@pytest.mark.parametrize("argv", [pytest.param(a, marks=pytest.mark.slow if a in SLOW_COMMANDS else (),
+                                               id=" ".join(a)) for a in COMMANDS])
 def test_closed_pipe_is_quiet(argv):
     # closed before the first write: the write must fail, quietly (argparse's
     # --help and --version swallow the failed write themselves and exit 0)

@@ -43,7 +43,7 @@ def test_progress_bar_on_a_terminal(tmp_path, how):
     assert re.search(r"(^|\r) +frames +5\r?$", text, re.M), text     # the table follows the bar
 
 
-@pytest.mark.parametrize("how", ["embedded", pytest.param(2, marks=[pytest.mark.mpi, needs_mpiexec])])
+@pytest.mark.parametrize("how", ["embedded", pytest.param(2, marks=[pytest.mark.mpi, needs_mpiexec, pytest.mark.slow])])
 def test_no_bar_when_not_a_terminal(tmp_path, how):
     extra = ["--embedded"] if how == "embedded" else ["--np", str(how)]
     r = U.run_job("mono", tmp_path / "o", *U.SMALL, frames=LONG, extra=extra)

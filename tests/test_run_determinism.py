@@ -30,11 +30,12 @@ EXPECTED_FILES = {
 }
 MPI_CASES = [("mono", 1), ("mono", 2), ("mono", 3),
              ("stereo", 1), ("stereo", 2), ("stereo", 3), ("stereo", 4)]
-#: the default run keeps one case per kind of split (mono on 2, the demo's
-#: 3 for stereo, more ranks than roles); the others run with -m slow (CI):
+#: the default run keeps the demo's 3 ranks for stereo (a VISA on each of
+#: ranks 1 and 2) and mono on 3 (more ranks than roles: rank 2 holds MANNA
+#: nodes only); the others run with -m slow (CI):
 #: 1..3 ranks of the same stereo body are also held to the in-process run
 #: by test_same_on_every_communicator (COMM_SELF, the 2 + 1 split, WORLD)
-DEFAULT_MPI_CASES = {("mono", 2), ("stereo", 3), ("stereo", 4)}
+DEFAULT_MPI_CASES = {("mono", 3), ("stereo", 3)}
 
 needs_mpiexec = pytest.mark.skipif(not U.mpiexec().exists(),
                                    reason="no mpiexec next to the Python interpreter")
@@ -113,6 +114,7 @@ def test_mpi_matches_embedded(runs, mode, np_):
     assert_same(ref, got, f"{mode}: --embedded vs --np {np_}")
 
 
+@pytest.mark.slow      # the default run: test_mpi_matches_embedded (each MPI run equals the one reference)
 @pytest.mark.mpi
 @needs_mpiexec
 @pytest.mark.parametrize("mode,np_", [("stereo", 3)])

@@ -56,9 +56,15 @@ def _check_outputs(out):
     return frames
 
 
+#: the default run: an error on a VISA rank at frame 0 and a kill of another
+#: rank at frame 0; rank 0's error and a kill at frame 1 are slow
+SLOW_FAULTS = {"raise@0@1", "kill@1@1"}
+
+
 @pytest.mark.mpi
 @needs_mpiexec
-@pytest.mark.parametrize("fault,line", FAULTS, ids=[f for f, _ in FAULTS])
+@pytest.mark.parametrize("fault,line", [pytest.param(f, ln, marks=pytest.mark.slow if f in SLOW_FAULTS else (),
+                                                     id=f) for f, ln in FAULTS])
 def test_failing_rank_ends_job(tmp_path, fault, line):
     out = tmp_path / "out"
     stamp = tmp_path / "fault-time"

@@ -299,6 +299,7 @@ def mpi_run(cfgp, out, *sets, np_=3, frames=2, extra=()):
     return U.comparable(U.load_stats(out)), U.read_pngs(out)
 
 
+@pytest.mark.slow      # the default run: the showroom's objects on several processes, below
 def test_nine_materials_run_is_deterministic_at_any_process_count(tmp_path):
     cfgp = nine_cfg(tmp_path)
     cfg = load_config(cfgp, list(U.SMALL))

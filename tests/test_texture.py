@@ -8,10 +8,14 @@ the link cost of the texture record.
 Every mesh and texture is generated here (tests stand alone)."""
 from __future__ import annotations
 
+import contextlib
+import io
 import json
+import os
 import subprocess
 import sys
 from pathlib import Path
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
@@ -24,6 +28,7 @@ from manna.mesh import load_mesh
 from manna.errors import MeshError
 from manna.setup import phong_side_data, setup
 from manna.texsetup import texture_record_scalar, texture_records
+from mannavisa.cli import main as cli_main
 from mannavisa.config import config_from_text
 from mannavisa.errors import ConfigError
 from visa import fixedpoint as fx
@@ -88,6 +93,20 @@ def flat_png(path: Path, level: int = 128, w: int = 8, h: int = 8):
 
 def run_cli(args, cwd):
     return subprocess.run(EXE + list(args), cwd=cwd, capture_output=True, text=True, timeout=600)
+
+
+def run_here(args, cwd):
+    """`mannavisa ARGS` in this process (the same command line, its status and
+    output; the whole runs' checks below need no process of their own: the
+    bad-input ones, which read the one error line, start a real one)."""
+    out, err, old = io.StringIO(), io.StringIO(), os.getcwd()
+    os.chdir(cwd)
+    try:
+        with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+            rc = cli_main(list(args))
+    finally:
+        os.chdir(old)
+    return SimpleNamespace(returncode=rc, stdout=out.getvalue(), stderr=err.getvalue())
 
 
 # ------------------------------------------------------------ texture coordinates
@@ -347,7 +366,7 @@ def _write(tmp_path, extra="", shading="reflectance-map", visa=""):
 
 
 def _render(cfg_path, out, *more):
-    r = run_cli(["render", str(cfg_path), "--out", str(out), "--force", *more], cwd=cfg_path.parent)
+    r = run_here(["render", str(cfg_path), "--out", str(out), "--force", *more], cwd=cfg_path.parent)
     assert r.returncode == 0, r.stderr
     return (np.asarray(Image.open(out / "frame0000.png").convert("RGB")),
             json.loads((out / "stats.json").read_text()))
@@ -432,8 +451,8 @@ def test_link_bound_throughput_falls_by_the_record_ratio(tmp_path):
     for name, extra in (("plain", ""), ("tex", 'texture = "tex.png"')):
         (tmp_path / f"{name}.toml").write_text(LINK.format(extra=extra))
         out = tmp_path / name
-        r = run_cli(["run", f"{name}.toml", "--embedded", "--frames", "2", "--out", str(out), "--force"],
-                    cwd=tmp_path)
+        r = run_here(["run", f"{name}.toml", "--embedded", "--frames", "2", "--out", str(out), "--force"],
+                     cwd=tmp_path)
         assert r.returncode == 0, r.stderr
         res[name] = json.loads((out / "stats.json").read_text())
     assert res["plain"]["bottleneck"] == res["tex"]["bottleneck"] == "link"

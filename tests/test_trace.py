@@ -105,6 +105,7 @@ def stereo_runs(tmp_path_factory):
     return outs
 
 
+@pytest.mark.slow      # three traced stereo runs; the default run traces in one process and on 2
 @pytest.mark.mpi
 @needs_mpiexec
 def test_trace_is_the_same_bytes_for_any_process_count(stereo_runs):
@@ -113,6 +114,7 @@ def test_trace_is_the_same_bytes_for_any_process_count(stereo_runs):
     check_format(data["embedded"])
 
 
+@pytest.mark.slow      # shares the three runs above
 @pytest.mark.mpi
 @needs_mpiexec
 def test_trace_holds_the_models_figures(stereo_runs):

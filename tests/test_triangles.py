@@ -45,10 +45,18 @@ def test_triangles_add_up_and_agree_between_render_and_run(tmp_path, capsys, con
     assert f"{mesh:,} in" in row and "back-face culled" in row and "parameter sets sent" in row
 
 
-@pytest.mark.mpi
-def test_triangles_at_another_process_count_and_with_object_culls(tmp_path, capsys):
+def test_triangles_with_object_culls(tmp_path, capsys):
     """The showroom's camera path leaves objects out of some frames' views;
     clipping at the view's edges."""
+    emb, _ = _go(tmp_path, capsys, "run", "e", U.config("showroom"), frames=3)
+    for t in emb["triangles"].values():
+        assert t["object_culled"] + t["triangles_in"] == 3 * emb["mesh"]["triangles"]
+
+
+@pytest.mark.slow      # a 3-rank showroom run; the default run: the fates in one process, above
+@pytest.mark.mpi
+def test_triangles_at_another_process_count_and_with_object_culls(tmp_path, capsys):
+    """The same fates on 3 processes as in one."""
     emb, _ = _go(tmp_path, capsys, "run", "e", U.config("showroom"), frames=3)
     r = U.run_cli(["run", U.config("showroom"), "--out", str(tmp_path / "n"), "--frames", "3", "--np", "3",
                    *U.sets(*U.SMALL)], timeout=300)
