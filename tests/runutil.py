@@ -79,16 +79,35 @@ def run_cli(args, timeout: float = 120.0, env: dict | None = None, cwd=None) -> 
     return Result(proc, time.monotonic() - t0)
 
 
+def run_here(args) -> Result:
+    """`mannavisa ARGS` in this process: the same command line, its status
+    and output, without an interpreter of its own (for a test whose point
+    is the run's outputs, not the process)."""
+    import contextlib
+    import io
+
+    from mannavisa.cli import main
+    out, err = io.StringIO(), io.StringIO()
+    t0 = time.monotonic()
+    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+        rc = main([str(a) for a in args])
+    return Result(subprocess.CompletedProcess(args, rc, out.getvalue(), err.getvalue()), time.monotonic() - t0)
+
+
 def run_job(cfg_name_or_path: str, out: Path, *overrides: str, np_: int | None = None,
             embedded: bool = False, frames: int = 1, timeout: float = 120.0,
-            env: dict | None = None, extra=()) -> Result:
-    """`mannavisa run CONFIG --out OUT [--np N | --embedded] --frames F --set ...`"""
+            env: dict | None = None, extra=(), here: bool = False) -> Result:
+    """`mannavisa run CONFIG --out OUT [--np N | --embedded] --frames F --set ...`
+    (here: an --embedded run in this process, run_here)"""
     cfgp = cfg_name_or_path if cfg_name_or_path.endswith(".toml") else config(cfg_name_or_path)
     args = ["run", cfgp, "--out", str(out), "--frames", str(frames), *sets(*overrides), *extra]
     if embedded:
         args.append("--embedded")
     if np_ is not None:
         args += ["--np", str(np_)]
+    if here:
+        assert embedded and np_ is None and env is None, "in this process: --embedded only"
+        return run_here(args)
     return run_cli(args, timeout=timeout, env=loopback_env() if env is None else env)
 
 

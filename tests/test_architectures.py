@@ -21,6 +21,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 import runutil as U
+from mannavisa.cli import main as cli_main
 from mannavisa.config import load_config
 from mannavisa.errors import ConfigError
 from mannavisa.system.records import DepthPart
@@ -324,15 +325,19 @@ def test_architectures_are_the_same_on_any_process_count(tmp_path, sets):
     (("setup.sets_per_s=-1e6",), ("setup.sets_per_s",)),
     (("system.setup='fpga'",), ("system.setup",)),
 ])
-def test_bad_architecture_is_one_line_naming_the_keys(tmp_path, sets, keys):
+def test_bad_architecture_is_one_line_naming_the_keys(tmp_path, capsys, sets, keys):
     with pytest.raises(ConfigError) as e:
         load_config(U.config("mono"), sets)
     msg = str(e.value)
     assert "\n" not in msg and all(k in msg for k in keys), msg
-    res = U.run_cli(["run", U.config("mono"), "--out", str(tmp_path / "o"), *U.sets(*sets)])
-    assert res.returncode == 2
-    lines = res.stderr.strip().splitlines()
-    assert len(lines) == 1 and "Traceback" not in res.stderr and all(k in lines[0] for k in keys)
+    # `mannavisa run`'s command line, in this process (test_cli_errors runs
+    # bad input through a real one)
+    capsys.readouterr()
+    rc = cli_main(["run", U.config("mono"), "--out", str(tmp_path / "o"), *U.sets(*sets)])
+    err = capsys.readouterr().err
+    assert rc == 2
+    lines = err.strip().splitlines()
+    assert len(lines) == 1 and "Traceback" not in err and all(k in lines[0] for k in keys)
     assert not (tmp_path / "o").exists()
 
 

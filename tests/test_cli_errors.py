@@ -278,9 +278,9 @@ def test_paper_machine_refuses_more_nodes(tmp_path, capsys):
     assert "topology 'clustered'" in err and "160 MANNA nodes" in err
 
 
-#: the default run keeps one empty and one vertices-only file, one of each
-#: format and fit; the other six (each two real processes) are slow
-_EMPTY_FAST = {("empty.ply", "auto"), ("verts_only.obj", "off")}
+#: the default run keeps one case (each is two real processes; test_mesh
+#: reads every empty and vertices-only file in-process); the other seven are slow
+_EMPTY_FAST = {("empty.ply", "auto")}
 
 
 @pytest.mark.parametrize("name,fit", [pytest.param(n, f, marks=() if (n, f) in _EMPTY_FAST else pytest.mark.slow,

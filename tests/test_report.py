@@ -27,9 +27,9 @@ PNG = b"\x89PNG\r\n\x1a\n"
 @pytest.fixture(scope="module")
 def stereo_report(tmp_path_factory):
     out = tmp_path_factory.mktemp("report") / "stereo"
-    r = U.run_job("stereo", out, *U.SMALL, "scene.spin_deg_per_frame=7", frames=2, embedded=True)
+    r = U.run_job("stereo", out, *U.SMALL, "scene.spin_deg_per_frame=7", frames=2, embedded=True, here=True)
     assert r.returncode == 0, r
-    r = U.run_cli(["report", str(out)])
+    r = U.run_here(["report", str(out)])
     assert r.returncode == 0, r
     assert r.stdout.strip() == f"-> {out / 'report.html'}"
     return out
@@ -105,7 +105,7 @@ def test_bottleneck_sentence_names_the_key(bott, key):
 @pytest.fixture(scope="module")
 def mono_run(tmp_path_factory):
     out = tmp_path_factory.mktemp("report") / "mono"
-    r = U.run_job("mono", out, *U.SMALL, "scene.spin_deg_per_frame=7", frames=2, embedded=True)
+    r = U.run_job("mono", out, *U.SMALL, "scene.spin_deg_per_frame=7", frames=2, embedded=True, here=True)
     assert r.returncode == 0, r
     return out
 

@@ -137,7 +137,9 @@ BAD = [
 ]
 
 
-@pytest.mark.parametrize("how", ["embedded", "np2"])
+# --embedded and --np 2 check the config in the same place, before they part:
+# the default run tries the launcher (np2), the embedded ones are slow
+@pytest.mark.parametrize("how", [pytest.param("embedded", marks=pytest.mark.slow), "np2"])
 @pytest.mark.parametrize("case,make,key", BAD, ids=[b[0] for b in BAD])
 def test_bad_config_exit_2(tmp_path, how, case, make, key):
     cfg, overrides = make(tmp_path)

@@ -153,7 +153,7 @@ def test_look_around_shipped_scene_fills_every_channel():
 # ----------------------------------- manna-paper-160 (was manna-160)
 def test_manna160_reports_saturated_links(tmp_path):
     out = tmp_path / "out"
-    res = U.run_job("manna-paper-160", out, *FAST, embedded=True, timeout=120)
+    res = U.run_job("manna-paper-160", out, *FAST, embedded=True, here=True)
     assert res.returncode == 0, res
     st = U.load_stats(out)
     print(_summary(st))
@@ -184,7 +184,7 @@ MODES = {
 def test_stats_json_and_files(tmp_path, mode):
     files, n_chan = MODES[mode]
     out = tmp_path / "out"
-    res = U.run_job(mode, out, *U.SMALL, embedded=True, timeout=120)
+    res = U.run_job(mode, out, *U.SMALL, embedded=True, here=True)
     assert res.returncode == 0, res
     st = U.load_stats(out)
     for key in ("virtual_time_s", "polygons_per_s", "parameter_set_bytes", "links", "visa",

@@ -184,7 +184,7 @@ def test_trace_holds_the_models_figures(stereo_runs):
 def test_trace_frames_limits_what_is_traced(tmp_path):
     out = tmp_path / "o"
     r = U.run_job("mono", out, *U.SMALL, "scene.spin_deg_per_frame=7", frames=3, embedded=True,
-                  extra=["--trace-frames", "1:2"])
+                  extra=["--trace-frames", "1:2"], here=True)
     assert r.returncode == 0, r
     st = U.load_stats(out)
     t = check_format((out / "trace.json").read_bytes())
