@@ -222,8 +222,8 @@ def test_parse_frames():
 
 def test_render_trace(tmp_path):
     out = tmp_path / "r"
-    r = U.run_cli(["render", U.config("stereo"), "--out", str(out), "--frames", "2", "--trace",
-                   *U.sets(*U.SMALL, "scene.spin_deg_per_frame=5")])
+    r = U.run_here(["render", U.config("stereo"), "--out", str(out), "--frames", "2", "--trace",
+                    *U.sets(*U.SMALL, "scene.spin_deg_per_frame=5")])
     assert r.returncode == 0, r
     st = json.loads((out / "stats.json").read_text())
     t = check_format((out / "trace.json").read_bytes())
