@@ -299,7 +299,7 @@ def test_architectures_are_the_same_on_any_process_count(tmp_path, sets):
     outs = {}
     for how in ("embedded", 3):
         out = tmp_path / str(how)
-        kw = {"embedded": True} if how == "embedded" else {"np_": how}
+        kw = {"embedded": True, "here": True} if how == "embedded" else {"np_": how}
         res = U.run_job("mono", out, *SMALL, "system.manna_nodes=6", "scene.spin_deg_per_frame=5", *sets,
                         frames=2, timeout=240, **kw)
         assert res.returncode == 0, res

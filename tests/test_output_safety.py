@@ -269,7 +269,7 @@ def _audited_run(tmp_path, argv, out: Path):
     return not_atomic
 
 
-@pytest.mark.parametrize("how", ["embedded", "np2"])
+@pytest.mark.parametrize("how", ["embedded", pytest.param("np2", marks=pytest.mark.slow)])
 def test_every_file_of_a_run_is_renamed_into_place(tmp_path, cfg, how):
     out = tmp_path / "out"
     extra = ["--embedded"] if how == "embedded" else ["--np", "2"]

@@ -93,6 +93,7 @@ def test_resume_refuses_other_output_options(tmp_path, capsys):
         assert not (d2 / "stats.json").exists()
 
 
+@pytest.mark.slow      # two killed jobs; the default run: the interrupt's resume line, below, and a resume on another count
 @needs_mpiexec
 @pytest.mark.mpi
 def test_a_stopped_run_says_how_to_resume(tmp_path):

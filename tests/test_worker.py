@@ -23,7 +23,7 @@ needs_mpiexec = pytest.mark.skipif(not U.mpiexec().exists(),
 def ref(tmp_path_factory):
     """`mannavisa run --embedded` of the small stereo config, once: (out, result)."""
     out = tmp_path_factory.mktemp("ref") / "out"
-    res = U.run_job("stereo", out, *SETS, embedded=True)
+    res = U.run_job("stereo", out, *SETS, embedded=True, here=True)
     assert res.returncode == 0, res
     return out, res
 
@@ -58,7 +58,7 @@ def test_worker_refuses_an_earlier_run_like_run(tmp_path, ref):
     shutil.copytree(ref[0], out)
     before = {p.name: p.read_bytes() for p in out.iterdir()}
     # `run` refuses ...
-    ref = U.run_job("stereo", out, *SETS, embedded=True)
+    ref = U.run_job("stereo", out, *SETS, embedded=True, here=True)
     assert ref.returncode == 2 and ref.stderr.count("\n") == 1
     # ... and so does the worker under mpiexec, with the same line, on every rank
     got = worker(2, U.config("stereo"), "--out", str(out), *U.sets(*SETS))
@@ -67,7 +67,7 @@ def test_worker_refuses_an_earlier_run_like_run(tmp_path, ref):
     assert got.stdout == ""
     assert {p.name: p.read_bytes() for p in out.iterdir()} == before
     # a bad config: the same one line as `run`, once (not once per rank)
-    bad = U.run_job("stereo", tmp_path / "b", *SETS, "system.manna_nodes=0", embedded=True)
+    bad = U.run_job("stereo", tmp_path / "b", *SETS, "system.manna_nodes=0", embedded=True, here=True)
     gotb = worker(2, U.config("stereo"), "--out", str(tmp_path / "b"), *U.sets(*SETS, "system.manna_nodes=0"))
     assert bad.returncode == gotb.returncode == 2
     assert gotb.stderr == bad.stderr and bad.stderr.count("\n") == 1, (bad, gotb)
