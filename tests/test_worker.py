@@ -23,7 +23,9 @@ needs_mpiexec = pytest.mark.skipif(not U.mpiexec().exists(),
 def ref(tmp_path_factory):
     """`mannavisa run --embedded` of the small stereo config, once: (out, result)."""
     out = tmp_path_factory.mktemp("ref") / "out"
-    res = U.run_job("stereo", out, *SETS, embedded=True, here=True)
+    # a process of its own: its summary is compared with the worker's, row by
+    # row (in this process it would count the compiles of earlier tests)
+    res = U.run_job("stereo", out, *SETS, embedded=True)
     assert res.returncode == 0, res
     return out, res
 
