@@ -5,6 +5,7 @@ import argparse
 import json
 import os
 import sys
+import threading
 import time
 from pathlib import Path
 
@@ -18,7 +19,7 @@ from .errors import INPUT_ERRORS, ConfigError, UserError, describe_error, user_m
 from .launch import (STATUS_ENV, clean_partial, launch, peer_lost, precompile, record_done, record_error,
                      record_pid, report_progress, set_orphan_cleanup, under_mpi)
 from .output import write_json, write_text
-from .provenance import version_line
+from .provenance import git_commit, version_line
 from .report import write_report
 from .rundir import prepare_out
 from .stats import RENDER, RUN, complete, render_stats, summary
@@ -330,6 +331,10 @@ def _resumed(args):
 
 def _run_and_write(cfg, args, tp, notes=(), resume=None) -> int:
     t0, c0 = time.perf_counter(), progress.compile_seconds()
+    if tp.rank == 0:
+        # stats.json's commit (two git commands) asked for while the frames
+        # run, not after them (git_commit keeps its answer)
+        threading.Thread(target=git_commit, daemon=True, name="provenance").start()
     trace = _trace_of(args) if tp.rank == 0 else None
     bar = None
     if progress.wanted(args.frames):
