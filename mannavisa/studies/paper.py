@@ -268,7 +268,9 @@ def render_packed(cfg: dict, packed) -> dict:
 
 def measure_overall(frames: int = 2) -> dict:
     cfg = _cfg(str(_configs_dir() / "mono.toml"), MONO_SETS)
-    o = run_figures(cfg, frames)
+    # timing only (no colour: the same coverage, counters and times), as the
+    # machine runs below: the study reads figures, not images
+    o = run_figures(cfg, frames, shade=False)
     o.update({"parameter_sets_per_frame": o["stats"]["parameter_sets"] / frames,
               "switches": o["stats"]["switches"], "fates": triangle_fates(o.pop("run")), "frames": frames})
     return o
@@ -376,7 +378,7 @@ def machine_rows(reading: str, topo: Topology) -> list[dict]:
 def measure_machine(channels: int, frames: int = 2, sets=RING_SETS, config="manna-paper-100.toml") -> dict:
     cfg = _cfg(str(_configs_dir() / config),
                list(sets) + [f"system.output={OUTPUTS[channels]}", f"system.channels={channels}"])
-    stats, r = _run(cfg, frames)
+    stats, r = _run(cfg, frames, shade=False)
     return {"polygons_per_s": stats["polygons_per_s"], "bottleneck": stats["bottleneck"],
             "utilization": stats["utilization"], "switches": stats["switches"],
             "fates": triangle_fates(r),
