@@ -407,7 +407,7 @@ if "PMI_RANK" in os.environ:
 """
 
 
-@pytest.mark.slow      # the default run: test_output_safety's interrupted and killed runs
+@pytest.mark.slow      # the default run: test_output_safety's launcher SIGTERMed mid-write, nothing half-written
 @pytest.mark.mpi
 @needs_mpiexec
 def test_killed_between_the_images_of_a_frame_leaves_no_partial_frame(tmp_path):

@@ -342,12 +342,13 @@ def _interrupt_mid_write(tmp_path, sig, extra, frames=INTERRUPTED_FRAMES):
     return proc.returncode, _all_parse(out), left
 
 
-@pytest.mark.slow      # the default run: the same interruption of a distributed run, below
+@pytest.mark.slow      # the default run: the launcher SIGTERMed mid-write (the same handler as Ctrl-C), below
 def test_interrupted_embedded_run_leaves_no_partial_file(tmp_path):
     rc, bad, left = _interrupt_mid_write(tmp_path, signal.SIGINT, ["--embedded"])
     assert rc == 130 and bad == [] and left == []
 
 
+@pytest.mark.slow      # the default run: the launcher SIGTERMed mid-write (the same handler as Ctrl-C), below
 @pytest.mark.mpi
 def test_interrupted_distributed_run_leaves_no_partial_file(tmp_path):
     rc, bad, left = _interrupt_mid_write(tmp_path, signal.SIGINT, ["--np", "3"])

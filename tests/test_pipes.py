@@ -35,9 +35,9 @@ def _closed_early(argv, read_line: bool, cwd=None):
 
 
 #: the default run closes the pipe on one command of each kind (keys, a
-#: study's text, argparse's help and version); the variants are slow
+#: study's text, argparse's help); the variants are slow
 SLOW_COMMANDS = (["keys", "--markdown"], ["study", "constants", "--json"], ["study", "constants", "--markdown"],
-                 ["run", "--help"], ["study", "bandwidth", "--help"])
+                 ["run", "--help"], ["study", "bandwidth", "--help"], ["--version"])
 
 
 @pytest.mark.parametrize("argv", [pytest.param(a, marks=pytest.mark.slow if a in SLOW_COMMANDS else (),

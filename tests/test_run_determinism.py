@@ -31,11 +31,10 @@ EXPECTED_FILES = {
 MPI_CASES = [("mono", 1), ("mono", 2), ("mono", 3),
              ("stereo", 1), ("stereo", 2), ("stereo", 3), ("stereo", 4)]
 #: the default run keeps the demo's 3 ranks for stereo (a VISA on each of
-#: ranks 1 and 2) and mono on 3 (more ranks than roles: rank 2 holds MANNA
-#: nodes only); the others run with -m slow (CI):
+#: ranks 1 and 2); the others run with -m slow (CI):
 #: 1..3 ranks of the same stereo body are also held to the in-process run
 #: by test_same_on_every_communicator (COMM_SELF, the 2 + 1 split, WORLD)
-DEFAULT_MPI_CASES = {("mono", 3), ("stereo", 3)}
+DEFAULT_MPI_CASES = {("stereo", 3)}
 
 needs_mpiexec = pytest.mark.skipif(not U.mpiexec().exists(),
                                    reason="no mpiexec next to the Python interpreter")

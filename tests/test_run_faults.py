@@ -56,9 +56,9 @@ def _check_outputs(out):
     return frames
 
 
-#: the default run: an error on a VISA rank at frame 0 and a kill of another
-#: rank at frame 0; rank 0's error and a kill at frame 1 are slow
-SLOW_FAULTS = {"raise@0@1", "kill@1@1"}
+#: the default run: an error on a VISA rank at frame 0 (test_fault_injection
+#: kills ranks); rank 0's error and the kills are slow
+SLOW_FAULTS = {"raise@0@1", "kill@1@1", "kill@2@0"}
 
 
 @pytest.mark.mpi
