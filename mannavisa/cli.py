@@ -4,6 +4,7 @@ from __future__ import annotations
 import argparse
 import os
 import sys
+import threading
 import time
 from pathlib import Path
 
@@ -18,7 +19,7 @@ from .launch import (STATUS_ENV, clean_partial, compile_helper, end_compile_help
                      precompile, record_done, record_error, record_pid, report_progress, set_orphan_cleanup,
                      under_mpi)
 from .output import write_json, write_text
-from .provenance import version_line
+from .provenance import git_commit, version_line
 from .report import write_report
 from .rundir import prepare_out
 from .stats import RENDER, RUN, TRIANGLE_KEYS, complete, render_stats, summary
@@ -108,9 +109,22 @@ def run_options(p: argparse.ArgumentParser, worker: bool = False):
     g.add_argument("--timeout", type=float, default=None, help=helps["timeout"])
 
 
+class _Version(argparse._VersionAction):
+    """--version, its line (which asks git for the commit) made only when
+    asked for: every other command starts without running git."""
+
+    @property
+    def version(self):
+        return version_line()
+
+    @version.setter
+    def version(self, value):
+        pass
+
+
 def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="mannavisa", description="MANNA + VISA emulator")
-    ap.add_argument("--version", action="version", version=version_line())
+    ap.add_argument("--version", action=_Version)
     sub = ap.add_subparsers(dest="cmd", required=True)
     r = sub.add_parser("render", help="single-process pipeline: render frames of a config",
                        description="Render frames in one process: scene -> MANNA geometry -> parameter "
@@ -308,6 +322,10 @@ def _resumed(args):
 
 def _run_and_write(cfg, args, tp, notes=(), resume=None) -> int:
     t0, c0 = time.perf_counter(), progress.compile_seconds()
+    if tp.rank == 0:
+        # stats.json's commit (two git commands) asked for while the frames
+        # run, not after them (git_commit keeps its answer)
+        threading.Thread(target=git_commit, daemon=True, name="provenance").start()
     trace = _trace_of(args) if tp.rank == 0 else None
     bar = None
     if progress.wanted(args.frames):

@@ -16,10 +16,11 @@ run calls it with.  A run whose kernels load from the cache says nothing.
 Kernels compile lazily, at their first call, so a run compiles only the
 kernels it calls.
 
-One compile per machine: every process of this package compiles (or loads
-from the cache) a kernel only while it holds an exclusive lock on one file
+One compile per machine: every process of this package compiles a kernel
+the cache does not hold only while it holds an exclusive lock on one file
 per numba cache (compile_lock), so processes started together compile each
-kernel once; the others wait and then load what the first one wrote.  The
+kernel once; the others wait and then load what the first one wrote.  A
+kernel the cache holds loads without the lock.  The
 launcher goes further (launch.precompile): before it starts any rank, it runs the
 config's first frame in its own process, so the ranks only load kernels.
 """
@@ -226,7 +227,8 @@ _COUNT_WAITS = [False]
 @contextmanager
 def compile_lock(key: str = ""):
     """Exclusive, machine-wide per numba cache and key: held while this
-    process compiles or loads the kernel `key` (its module and name), so
+    process compiles the kernel `key` (its module and name), or loads one
+    the cache did not hold when it asked, so
     two processes never compile one kernel twice, while different kernels
     compile side by side (launch.precompile uses both cores).  Reentrant
     within the process.  A kernel's compile takes its callees' locks
@@ -279,12 +281,27 @@ def quiet_compiles():
 _PATCHED: list = []
 
 
+def _in_cache(disp, sig) -> bool:
+    """numba's cache index next to the kernel's source names compiled code
+    for this signature (and this source, machine and numba): numba will
+    load it rather than compile.  Anything unexpected (another numba's
+    internals) answers False: the caller then takes the lock."""
+    try:
+        cache = disp._cache
+        if not getattr(cache, "_enabled", False):
+            return False
+        key = cache._index_key(sig, disp.targetctx.codegen())
+        return key in cache._cache_file._load_index()
+    except Exception:                   # noqa: BLE001 - see above
+        return False
+
+
 def serialize_compiles():
     """Make numba's Dispatcher.compile (a cache load, or a compile on a
     miss: numba looks in the cache first) of this package's kernels hold
-    compile_lock for that kernel: two processes that need the same kernel
-    compile it once, the second loads what the first wrote.  Called once
-    per process."""
+    compile_lock for that kernel unless the cache already holds it: two
+    processes that need the same kernel compile it once, the second loads
+    what the first wrote.  Called once per process."""
     if _PATCHED:
         return
     from numba.core.dispatcher import Dispatcher
@@ -293,7 +310,9 @@ def serialize_compiles():
     def compile(self, sig):
         fn = getattr(self, "py_func", None)
         mod = getattr(fn, "__module__", "") or ""
-        if mod.split(".")[0] not in _OURS:
+        if mod.split(".")[0] not in _OURS or _in_cache(self, sig):
+            # a kernel the cache holds loads without the lock: the ranks of
+            # a warm run load theirs side by side, not one after another
             return orig(self, sig)
         with compile_lock(f"{mod}.{getattr(fn, '__qualname__', '')}"):
             return orig(self, sig)

@@ -269,7 +269,7 @@ def _audited_run(tmp_path, argv, out: Path):
     return not_atomic
 
 
-@pytest.mark.parametrize("how", ["embedded", "np2"])
+@pytest.mark.parametrize("how", ["embedded", pytest.param("np2", marks=pytest.mark.slow)])
 def test_every_file_of_a_run_is_renamed_into_place(tmp_path, cfg, how):
     out = tmp_path / "out"
     extra = ["--embedded"] if how == "embedded" else ["--np", "2"]
@@ -342,11 +342,13 @@ def _interrupt_mid_write(tmp_path, sig, extra, frames=INTERRUPTED_FRAMES):
     return proc.returncode, _all_parse(out), left
 
 
+@pytest.mark.slow      # the default run: the launcher SIGTERMed mid-write (the same handler as Ctrl-C), below
 def test_interrupted_embedded_run_leaves_no_partial_file(tmp_path):
     rc, bad, left = _interrupt_mid_write(tmp_path, signal.SIGINT, ["--embedded"])
     assert rc == 130 and bad == [] and left == []
 
 
+@pytest.mark.slow      # the default run: the launcher SIGTERMed mid-write (the same handler as Ctrl-C), below
 @pytest.mark.mpi
 def test_interrupted_distributed_run_leaves_no_partial_file(tmp_path):
     rc, bad, left = _interrupt_mid_write(tmp_path, signal.SIGINT, ["--np", "3"])
@@ -355,7 +357,7 @@ def test_interrupted_distributed_run_leaves_no_partial_file(tmp_path):
 
 
 @pytest.mark.mpi
-@pytest.mark.parametrize("sig", ["SIGTERM", "SIGKILL"])
+@pytest.mark.parametrize("sig", ["SIGTERM", pytest.param("SIGKILL", marks=pytest.mark.slow)])
 def test_launcher_terminated_mid_write_leaves_no_partial_file(tmp_path, sig):
     """SIGTERM (timeout, systemd, scancel) or SIGKILL of `mannavisa run`
     while a rank is in the middle of writing an image."""

@@ -56,9 +56,15 @@ def _check_outputs(out):
     return frames
 
 
+#: the default run: an error on a VISA rank at frame 0 (test_fault_injection
+#: kills ranks); rank 0's error and the kills are slow
+SLOW_FAULTS = {"raise@0@1", "kill@1@1", "kill@2@0"}
+
+
 @pytest.mark.mpi
 @needs_mpiexec
-@pytest.mark.parametrize("fault,line", FAULTS, ids=[f for f, _ in FAULTS])
+@pytest.mark.parametrize("fault,line", [pytest.param(f, ln, marks=pytest.mark.slow if f in SLOW_FAULTS else (),
+                                                     id=f) for f, ln in FAULTS])
 def test_failing_rank_ends_job(tmp_path, fault, line):
     out = tmp_path / "out"
     stamp = tmp_path / "fault-time"
@@ -131,7 +137,9 @@ BAD = [
 ]
 
 
-@pytest.mark.parametrize("how", ["embedded", "np2"])
+# --embedded and --np 2 check the config in the same place, before they part:
+# the default run tries the launcher (np2), the embedded ones are slow
+@pytest.mark.parametrize("how", [pytest.param("embedded", marks=pytest.mark.slow), "np2"])
 @pytest.mark.parametrize("case,make,key", BAD, ids=[b[0] for b in BAD])
 def test_bad_config_exit_2(tmp_path, how, case, make, key):
     cfg, overrides = make(tmp_path)

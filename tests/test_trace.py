@@ -105,6 +105,7 @@ def stereo_runs(tmp_path_factory):
     return outs
 
 
+@pytest.mark.slow      # three traced stereo runs; the default run traces in one process and on 2
 @pytest.mark.mpi
 @needs_mpiexec
 def test_trace_is_the_same_bytes_for_any_process_count(stereo_runs):
@@ -113,6 +114,7 @@ def test_trace_is_the_same_bytes_for_any_process_count(stereo_runs):
     check_format(data["embedded"])
 
 
+@pytest.mark.slow      # shares the three runs above
 @pytest.mark.mpi
 @needs_mpiexec
 def test_trace_holds_the_models_figures(stereo_runs):
@@ -182,7 +184,7 @@ def test_trace_holds_the_models_figures(stereo_runs):
 def test_trace_frames_limits_what_is_traced(tmp_path):
     out = tmp_path / "o"
     r = U.run_job("mono", out, *U.SMALL, "scene.spin_deg_per_frame=7", frames=3, embedded=True,
-                  extra=["--trace-frames", "1:2"])
+                  extra=["--trace-frames", "1:2"], here=True)
     assert r.returncode == 0, r
     st = U.load_stats(out)
     t = check_format((out / "trace.json").read_bytes())
@@ -220,8 +222,8 @@ def test_parse_frames():
 
 def test_render_trace(tmp_path):
     out = tmp_path / "r"
-    r = U.run_cli(["render", U.config("stereo"), "--out", str(out), "--frames", "2", "--trace",
-                   *U.sets(*U.SMALL, "scene.spin_deg_per_frame=5")])
+    r = U.run_here(["render", U.config("stereo"), "--out", str(out), "--frames", "2", "--trace",
+                    *U.sets(*U.SMALL, "scene.spin_deg_per_frame=5")])
     assert r.returncode == 0, r
     st = json.loads((out / "stats.json").read_text())
     t = check_format((out / "trace.json").read_bytes())
