@@ -12,7 +12,6 @@ from __future__ import annotations
 import json
 import re
 import sys
-from pathlib import Path
 
 from .config import keys_markdown
 from .provenance import ROOT

@@ -196,7 +196,7 @@ def _pct_range(vals) -> str:
 def gain_sentence(g: dict | None) -> str:
     if g is None:
         return ""
-    span = f"frame 0" if g["frames"] == 1 else f"frames 0-{g['frames'] - 1}"
+    span = "frame 0" if g["frames"] == 1 else f"frames 0-{g['frames'] - 1}"
     if "error" in g:
         return f" ({g['what']}, {g['key']} = {_value(g['key'], g['new'])}, could not be measured: {g['error']})"
     gain = g["new_fps"] / g["base_fps"] - 1 if g["base_fps"] > 0 else 0.0
