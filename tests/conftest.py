@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import faulthandler
 import os
+import sys
+import tempfile
 
 import numpy as np
 import pytest
@@ -14,6 +16,20 @@ from manna.pipeline import node_frame
 from manna.reflectance import Lighting, reflectance_maps
 from manna.scene import model_at
 from mannavisa.config import load_config
+
+
+# ------------------------------------------------------------------ bytecode
+#: a test run starts hundreds of interpreters; where the environment asks
+#: Python to keep no bytecode (PYTHONDONTWRITEBYTECODE), each of them
+#: compiles the project's sources again (0.47 s of CPU to import instead of
+#: 0.34 s).  The suite's processes keep theirs instead, outside the
+#: checkout, in one cache directory per user (PYTHONPYCACHEPREFIX); what
+#: the tests run and check is the same
+if os.environ.pop("PYTHONDONTWRITEBYTECODE", None) is not None:
+    os.environ.setdefault("PYTHONPYCACHEPREFIX",
+                          os.path.join(tempfile.gettempdir(), f"mannavisa-pycache-{os.getuid()}"))
+    sys.pycache_prefix = os.environ["PYTHONPYCACHEPREFIX"]
+    sys.dont_write_bytecode = False
 
 
 # ------------------------------------------------------------------ time limits
