@@ -164,6 +164,25 @@ def diff_stats(a, b, path="stats") -> list[str]:
     return out[:40]
 
 
+def same_run(a, b):
+    """The files of two run directories, checkpoints aside, as a run
+    promises them: identical but for wall time and process count
+    (stats.json less VOLATILE, exactly, types too; every other file byte
+    for byte)."""
+    fa = sorted(p.name for p in a.iterdir() if p.is_file())
+    fb = sorted(p.name for p in b.iterdir() if p.is_file())
+    assert fa == fb
+    for n in fa:
+        if n == "stats.json":
+            ja, jb = (json.loads((d / n).read_text()) for d in (a, b))
+            for j in (ja, jb):
+                for k in VOLATILE:
+                    j.pop(k)
+            assert diff_stats(ja, jb) == [], n
+        else:
+            assert (a / n).read_bytes() == (b / n).read_bytes(), n
+
+
 # ----------------------------------------------------------------- /proc
 def worker_processes(marker: str = "mannavisa.worker") -> list[tuple[int, str]]:
     """(pid, cmdline) of live processes whose command line contains marker

@@ -50,23 +50,6 @@ def tree(d):
             if p.is_file()}
 
 
-def same_run(a, b):
-    """The files of two run directories, checkpoints aside, as a run
-    promises them: identical but for wall time and process count."""
-    fa = sorted(p.name for p in a.iterdir() if p.is_file())
-    fb = sorted(p.name for p in b.iterdir() if p.is_file())
-    assert fa == fb
-    for n in fa:
-        if n == "stats.json":
-            ja, jb = (json.loads((d / n).read_text()) for d in (a, b))
-            for j in (ja, jb):
-                for k in U.VOLATILE:
-                    j.pop(k)
-            assert ja == jb, n
-        else:
-            assert (a / n).read_bytes() == (b / n).read_bytes(), n
-
-
 @pytest.fixture(scope="module")
 def runs(tmp_path_factory):
     """An uninterrupted embedded run, and one stopped at frame 5 (an
@@ -106,7 +89,7 @@ def test_resume_embedded_equals_uninterrupted(runs, tmp_path, capsys):
     shutil.copy(d / "frame0004-left.png", d / "frame0005-left.png")
     rc, out, err = _main(["run", "--resume", d, "--embedded"], capsys)
     assert rc == 0, err
-    same_run(runs["full"], d)
+    U.same_run(runs["full"], d)
     assert not list(d.rglob("*.tmp"))
     st = json.loads((d / "stats.json").read_text())
     # frames 0..3 came from the checkpoint only: their figures, the totals too
@@ -255,7 +238,7 @@ def test_resume_np2_then_np3_equals_uninterrupted(runs, tmp_path):
     assert [p.name for _, p in ck.listing(d / "checkpoints")] == ["frame000002.ckpt", "frame000004.ckpt"]
     r = U.run_cli(["run", "--resume", str(d), "--np", "3"], timeout=240)
     assert r.returncode == 0, r
-    same_run(runs["full"], d)
+    U.same_run(runs["full"], d)
 
 
 @pytest.mark.slow
@@ -276,7 +259,7 @@ def test_resume_np3_then_embedded_after_launcher_sigterm(runs, tmp_path):
     assert len(ck.listing(d / "checkpoints")) == 2
     r = U.run_cli(["run", "--resume", str(d), "--embedded"], timeout=240)
     assert r.returncode == 0, r
-    same_run(runs["full"], d)
+    U.same_run(runs["full"], d)
 
 
 def resumed_at_3_equals_uninterrupted(name, sets, tmp_path, capsys) -> dict:
@@ -294,7 +277,7 @@ def resumed_at_3_equals_uninterrupted(name, sets, tmp_path, capsys) -> dict:
     capsys.readouterr()
     rc, out, err = _main(["run", "--resume", stopped, "--embedded"], capsys)
     assert rc == 0, err
-    same_run(full, stopped)
+    U.same_run(full, stopped)
     return json.loads((stopped / "stats.json").read_text())
 
 

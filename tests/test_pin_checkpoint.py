@@ -63,21 +63,6 @@ def resume(d, capsys):
     assert rc == 0, err
 
 
-def assert_same_run(a, b):
-    fa = sorted(p.name for p in a.iterdir() if p.is_file())
-    fb = sorted(p.name for p in b.iterdir() if p.is_file())
-    assert fa == fb
-    for n in fa:
-        if n == "stats.json":
-            ja, jb = (json.loads((d / n).read_text()) for d in (a, b))
-            for j in (ja, jb):
-                for k in U.VOLATILE:
-                    j.pop(k)
-            assert U.diff_stats(ja, jb) == [], n
-        else:
-            assert (a / n).read_bytes() == (b / n).read_bytes(), n
-
-
 def names(d):
     return [p.name for _, p in ck.listing(d / "checkpoints")]
 
@@ -105,7 +90,7 @@ def test_resume_at_every_frame(full, tmp_path, capsys, k):
     stopped_at(d, FRAMES, 1, k)
     assert names(d)[-1] == ck.file_name(k)
     resume(d, capsys)
-    assert_same_run(full, d)
+    U.same_run(full, d)
 
 
 @pytest.fixture(scope="module")
@@ -131,7 +116,7 @@ def test_stare_away_resumed_at_every_frame(away, tmp_path, capsys, k):
     d = tmp_path / "run"
     stopped_at(d, FRAMES, 1, k, scene=STARE_AWAY)
     resume(d, capsys)
-    assert_same_run(away, d)
+    U.same_run(away, d)
 
 
 @pytest.mark.parametrize("frames,every,kept", [(6, 3, [3]), (7, 3, [3, 6]), (6, 2, [2, 4]), (6, 6, []),
@@ -162,7 +147,7 @@ def test_resume_from_the_last_checkpoint(tmp_path, capsys, frames, every, stop):
     last = (stop // every) * every
     assert names(d)[-1] == ck.file_name(last)
     resume(d, capsys)
-    assert_same_run(whole, d)
+    U.same_run(whole, d)
     # the resumed run wrote no checkpoint past the ones the interval gives
     assert all(f % every == 0 and f < frames for f, _ in ck.listing(d / "checkpoints"))
     shutil.rmtree(whole)

@@ -16,7 +16,7 @@ import pytest
 import runutil as U
 from mannavisa import cli
 from mannavisa.system import checkpoint as ck
-from test_checkpoint import FRAMES, SCENE, _args, needs_mpiexec, same_run
+from test_checkpoint import FRAMES, _args, needs_mpiexec
 
 
 def _stopped(tmp_path, name, *opts):
@@ -45,7 +45,7 @@ def full(tmp_path_factory):
 
 
 def _check_outputs(full_dir, d):
-    same_run(full_dir, d)
+    U.same_run(full_dir, d)
     names = {p.name for p in d.iterdir() if p.is_file()}
     assert "trace.json" in names and "stats.json" in names
     tr = json.loads((d / "trace.json").read_text())
