@@ -92,12 +92,12 @@ def precompile(cfg: dict) -> float:
     try:
         with compile_lock("precompile"):
             if not stamp.exists():          # another launcher did it meanwhile
-                helper = compile_helper(cfg)
+                helper, done = compile_helper(cfg), False
                 try:
                     run(cfg, InprocTransport(), frames=1, out_dir=None)
+                    done = True
                 finally:
-                    end_compile_helper(helper)
-                stamp.write_text(f"{time.time()!r}\n")
+                    end_compile_helper(helper, cfg if done else None)
     except Exception:                   # noqa: BLE001 - see above
         pass
     finally:
@@ -152,16 +152,16 @@ def end_compile_helper(pid: int, done_cfg: dict | None = None):
     """Wait for compile_helper's child; the wait counts as compile time.
     done_cfg: a run of this config has finished, its kernels are compiled
     (the stamp precompile and compile_helper look for)."""
-    if not pid:
-        return
-    t0 = time.perf_counter()
-    try:
-        os.waitpid(pid, 0)
-    except ChildProcessError:
-        pass
-    count_lock_waits(False, time.perf_counter() - t0)
-    if done_cfg is not None:
-        kernels_stamp(done_cfg).write_text(f"{time.time()!r}\n")
+    if pid:
+        t0 = time.perf_counter()
+        try:
+            os.waitpid(pid, 0)
+        except ChildProcessError:
+            pass
+        count_lock_waits(False, time.perf_counter() - t0)
+    stamp = kernels_stamp(done_cfg) if done_cfg is not None else None
+    if stamp is not None and not stamp.exists():
+        stamp.write_text(f"{time.time()!r}\n")
 
 
 def _die_with_parent():
