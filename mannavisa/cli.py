@@ -15,9 +15,9 @@ from visa import paramset
 from . import progress
 from .config import BUILTIN_MESHES, dump_config, keys_markdown, keys_table, load_config
 from .errors import INPUT_ERRORS, ConfigError, UserError, describe_error, user_message
-from .launch import (STATUS_ENV, clean_partial, compile_helper, end_compile_helper, launch, peer_lost,
-                     precompile, record_done, record_error, record_pid, report_progress, set_orphan_cleanup,
-                     under_mpi)
+from .launch import (STATUS_ENV, await_loss_record, clean_partial, compile_helper, end_compile_helper, launch,
+                     peer_lost, precompile, record_done, record_error, record_pid, report_progress,
+                     set_orphan_cleanup, under_mpi)
 from .output import write_json, write_text
 from .provenance import git_commit, version_line
 from .report import write_report
@@ -510,7 +510,10 @@ def cmd_run_worker(args) -> int:
         msg = f"rank {tp.rank}: {what}"
         # an MPI error in a survivor is how a peer's loss shows: wait a moment for it
         mpi = type(e).__module__.startswith("mpi4py")
-        record_error(tp.rank, msg, after_loss=launched and peer_lost(tp.rank, 1.0 if mpi else 0.0))
+        lost = launched and peer_lost(tp.rank, 1.0 if mpi else 0.0)
+        record_error(tp.rank, msg, after_loss=lost)
+        if lost:                 # the lost peer's shell records its signal before the abort
+            await_loss_record(tp.rank)
         if not launched:
             print(f"mannavisa: error: {msg}", file=sys.stderr, flush=True)
         tp.abort(1)

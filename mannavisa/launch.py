@@ -565,3 +565,24 @@ def peer_lost(rank: int, wait_s: float = 0.0) -> bool:
         if time.monotonic() >= t_end:
             return False
         time.sleep(0.01)
+
+
+def await_loss_record(rank: int, wait_s: float = 1.0) -> None:
+    """Worker side, before a survivor aborts the job after a lost peer:
+    wait (up to wait_s, ending as soon as it shows) until the shell of
+    every rank that died without saying done has recorded how it ended
+    (rank{r}.exit).  The abort makes mpiexec kill every rank's shell, so a
+    survivor aborting first could erase the record that tells the launcher
+    the peer was killed by a signal, not a survivor's error."""
+    d = os.environ.get(STATUS_ENV)
+    if not d:
+        return
+    t_end = time.monotonic() + wait_s
+    while True:
+        pids = {**_pids(d, "spawn"), **_pids(d)}
+        if all(Path(d, f"rank{r}.exit").exists() for r, p in pids.items()
+               if r != rank and not _alive(p) and not Path(d, f"rank{r}.done").exists()):
+            return
+        if time.monotonic() >= t_end:
+            return
+        time.sleep(0.01)

@@ -626,3 +626,30 @@ def test_killing_the_launcher_ends_the_job(tmp_path, sig):
                     os.kill(p, signal.SIGKILL)
                 except OSError:
                     pass
+
+
+def test_survivor_waits_for_the_lost_peers_exit_record(tmp_path, monkeypatch):
+    """Before a survivor aborts the job (which makes mpiexec kill every
+    rank's shell), it waits for the dead peer's shell to record how it
+    ended: the record is written during the wait (at its first pause), and
+    the wait ends on it, far below its bound; a peer that said done is not
+    waited for."""
+    from mannavisa import launch
+    dead = subprocess.Popen([sys.executable, "-c", "pass"])
+    dead.wait()                                   # a pid that is no longer alive
+    (tmp_path / "rank0.pid").write_text(str(os.getpid()))
+    (tmp_path / "rank1.pid").write_text(str(dead.pid))
+    monkeypatch.setenv(launch.STATUS_ENV, str(tmp_path))
+    pauses = []
+
+    def pause(s):                                 # the peer's shell writes its record meanwhile
+        pauses.append(s)
+        (tmp_path / "rank1.exit").write_text("137\n")
+    monkeypatch.setattr(launch.time, "sleep", pause)
+    assert launch.peer_lost(0)
+    launch.await_loss_record(0, wait_s=3600.0)
+    assert len(pauses) == 1                       # it waited, and stopped once the record showed
+    (tmp_path / "rank1.exit").unlink()
+    (tmp_path / "rank1.done").write_text("")
+    launch.await_loss_record(0, wait_s=3600.0)
+    assert len(pauses) == 1
